@@ -32,6 +32,7 @@ References
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import json
 import math
 from collections.abc import Mapping
@@ -64,7 +65,15 @@ __all__ = [
 ]
 
 #: Elementary functions g(x) a drift term may apply to a state (code = index).
-TERM_KINDS: tuple[str, ...] = ("const", "linear", "sin", "cos", "tanh", "xabsx", "square")
+TERM_KINDS: tuple[str, ...] = (
+    "const",
+    "linear",
+    "sin",
+    "cos",
+    "tanh",
+    "xabsx",
+    "square",
+)
 #: Actuator nonlinearities between the command u_j and the actuator output w(u_j).
 ACTUATOR_KINDS: tuple[str, ...] = ("none", "backlash", "pi", "hysteresis")
 #: Leader reference families.
@@ -86,7 +95,9 @@ def _fail(owner: str, name: str, problem: str) -> ValueError:
 
 def _finite(owner: str, name: str, value: float) -> None:
     if not isinstance(value, (int, float)) or isinstance(value, bool):
-        raise TypeError(f"{owner}.{name}: expected a number, got {type(value).__name__}")
+        raise TypeError(
+            f"{owner}.{name}: expected a number, got {type(value).__name__}"
+        )
     if not math.isfinite(value):
         raise _fail(owner, name, f"must be finite, got {value!r}")
 
@@ -153,7 +164,9 @@ class Term:
         for name in ("state", "state2"):
             s = getattr(self, name)
             if not isinstance(s, int) or not 1 <= s <= MAX_ORDER:
-                raise _fail("Term", name, f"must be an int in 1..{MAX_ORDER}, got {s!r}")
+                raise _fail(
+                    "Term", name, f"must be an int in 1..{MAX_ORDER}, got {s!r}"
+                )
 
     @property
     def max_state(self) -> int:
@@ -251,9 +264,13 @@ class ActuatorConfig:
         if self.gap_drift >= 1.0:
             raise _fail(o, "gap_drift", "must be < 1 so the gaps keep their sign")
         _nonneg(o, "gap_drift_freq", self.gap_drift_freq)
-        object.__setattr__(self, "pi_weights", _tuple_of_floats(o, "pi_weights", self.pi_weights))
         object.__setattr__(
-            self, "pi_thresholds", _tuple_of_floats(o, "pi_thresholds", self.pi_thresholds)
+            self, "pi_weights", _tuple_of_floats(o, "pi_weights", self.pi_weights)
+        )
+        object.__setattr__(
+            self,
+            "pi_thresholds",
+            _tuple_of_floats(o, "pi_thresholds", self.pi_thresholds),
         )
         _nonneg(o, "pi_p0", self.pi_p0)
         _finite(o, "pi_center", self.pi_center)
@@ -266,17 +283,23 @@ class ActuatorConfig:
                     f"{len(self.pi_thresholds)}",
                 )
             if not 1 <= len(self.pi_weights) <= MAX_PI_OPERATORS:
-                raise _fail(o, "pi_weights", f"need 1..{MAX_PI_OPERATORS} play operators")
+                raise _fail(
+                    o, "pi_weights", f"need 1..{MAX_PI_OPERATORS} play operators"
+                )
             if any(p < 0 for p in self.pi_weights):
                 raise _fail(o, "pi_weights", "weights must be >= 0")
             r = self.pi_thresholds
-            if r[0] <= 0 or any(b <= a for a, b in zip(r, r[1:], strict=False)):
-                raise _fail(o, "pi_thresholds", "must be positive and strictly increasing")
+            if r[0] <= 0 or any(b <= a for a, b in itertools.pairwise(r)):
+                raise _fail(
+                    o, "pi_thresholds", "must be positive and strictly increasing"
+                )
         _positive(o, "hyst_alpha", self.hyst_alpha)
         _positive(o, "hyst_c", self.hyst_c)
         _finite(o, "hyst_b1", self.hyst_b1)
 
-    def scaled(self, gap_factor: float = 1.0, slope_factor: float = 1.0) -> ActuatorConfig:
+    def scaled(
+        self, gap_factor: float = 1.0, slope_factor: float = 1.0
+    ) -> ActuatorConfig:
         """Return a copy with gaps and slope scaled (identification error models)."""
         return dataclasses.replace(
             self,
@@ -308,17 +331,23 @@ class AgentConfig:
         o = f"AgentConfig[{self.name}]"
         _choice(o, "kind", self.kind, AGENT_KINDS)
         if not isinstance(self.order, int) or not 1 <= self.order <= MAX_ORDER:
-            raise _fail(o, "order", f"must be an int in 1..{MAX_ORDER}, got {self.order!r}")
+            raise _fail(
+                o, "order", f"must be an int in 1..{MAX_ORDER}, got {self.order!r}"
+            )
         _positive(o, "gain", self.gain)
         n = self.order
         drift = tuple(tuple(eq) for eq in self.drift)
         object.__setattr__(self, "drift", drift)
         if len(drift) != n:
-            raise _fail(o, "drift", f"needs {n} equations (one per state), got {len(drift)}")
+            raise _fail(
+                o, "drift", f"needs {n} equations (one per state), got {len(drift)}"
+            )
         for i, eq in enumerate(drift, start=1):
             for term in eq:
                 if not isinstance(term, Term):
-                    raise TypeError(f"{o}.drift: expected Term, got {type(term).__name__}")
+                    raise TypeError(
+                        f"{o}.drift: expected Term, got {type(term).__name__}"
+                    )
                 if term.max_state > i:
                     raise _fail(
                         o,
@@ -329,7 +358,9 @@ class AgentConfig:
         delays = _tuple_of_floats(o, "delays", self.delays)
         object.__setattr__(self, "delays", delays)
         if len(delays) != n:
-            raise _fail(o, "delays", f"needs {n} values (one per state), got {len(delays)}")
+            raise _fail(
+                o, "delays", f"needs {n} values (one per state), got {len(delays)}"
+            )
         if any(d < 0 for d in delays):
             raise _fail(o, "delays", f"delays must be >= 0, got {delays}")
         x0 = _tuple_of_floats(o, "x0", self.x0)
@@ -338,9 +369,10 @@ class AgentConfig:
             raise _fail(o, "x0", f"needs {n} values, got {len(x0)}")
         if not isinstance(self.actuator, ActuatorConfig):
             raise TypeError(f"{o}.actuator: expected ActuatorConfig")
-        for s in (*self.disturbances, *self.noise):
-            if s.state > n:
-                raise _fail(o, "disturbances", f"state {s.state} > order {n}")
+        for name in ("disturbances", "noise"):
+            for comp in getattr(self, name):
+                if comp.state > n:
+                    raise _fail(o, name, f"state {comp.state} > order {n}")
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -388,7 +420,9 @@ class GraphConfig:
             raise _fail(o, "adjacency", "needs at least one follower")
         for j, row in enumerate(adj):
             if len(row) != n:
-                raise _fail(o, "adjacency", f"row {j} has length {len(row)}, expected {n}")
+                raise _fail(
+                    o, "adjacency", f"row {j} has length {len(row)}, expected {n}"
+                )
             if row[j] != 0.0:
                 raise _fail(o, "adjacency", f"diagonal entry ({j},{j}) must be 0")
             if any(a < 0 for a in row):
@@ -429,9 +463,13 @@ class LeaderConfig:
         o = "LeaderConfig"
         _choice(o, "kind", self.kind, LEADER_KINDS)
         for name in ("amplitudes", "freqs", "phases"):
-            object.__setattr__(self, name, _tuple_of_floats(o, name, getattr(self, name)))
+            object.__setattr__(
+                self, name, _tuple_of_floats(o, name, getattr(self, name))
+            )
         if not (len(self.amplitudes) == len(self.freqs) == len(self.phases) >= 1):
-            raise _fail(o, "amplitudes", "amplitudes, freqs and phases need equal length >= 1")
+            raise _fail(
+                o, "amplitudes", "amplitudes, freqs and phases need equal length >= 1"
+            )
         if any(f < 0 for f in self.freqs):
             raise _fail(o, "freqs", "frequencies must be >= 0")
         _finite(o, "offset", self.offset)
@@ -446,7 +484,9 @@ class CommConfig:
     """Packet delivery between followers (method-spec 2.4).
 
     Every plant step each follower broadcasts ``(y_meas, message)``; the message is
-    the last ``message_dim`` action entries (in [-1, 1], times ``message_scale``).
+    the last ``message_dim`` action entries (in [-1, 1]; a controller multiplies by
+    ``message_scale`` to recover physical units). Delays apply to neighbour packets
+    only; the leader signal of pinned followers is received undelayed.
     """
 
     model: str = "none"
@@ -461,7 +501,6 @@ class CommConfig:
         (0.01, 0.98, 0.01),
         (0.0, 0.02, 0.98),
     )
-    leader_delayed: bool = False
     message_dim: int = 0
     message_scale: float = 5.0
 
@@ -483,13 +522,17 @@ class CommConfig:
             raise _fail(o, "markov_levels", "need >= 1 non-negative delays")
         if self.model == "markov" and max(levels) > self.delay_max:
             raise _fail(o, "markov_levels", "levels must be <= delay_max")
-        rows = tuple(_tuple_of_floats(o, "markov_transition", r) for r in self.markov_transition)
+        rows = tuple(
+            _tuple_of_floats(o, "markov_transition", r) for r in self.markov_transition
+        )
         object.__setattr__(self, "markov_transition", rows)
         if len(rows) != len(levels) or any(len(r) != len(levels) for r in rows):
             raise _fail(o, "markov_transition", "must be square with one row per level")
         for r in rows:
             if any(p < 0 for p in r) or abs(sum(r) - 1.0) > 1e-9:
-                raise _fail(o, "markov_transition", "rows must be probabilities summing to 1")
+                raise _fail(
+                    o, "markov_transition", "rows must be probabilities summing to 1"
+                )
         if not isinstance(self.message_dim, int) or not 0 <= self.message_dim <= 8:
             raise _fail(o, "message_dim", "must be an int in 0..8")
         _positive(o, "message_scale", self.message_scale)
@@ -537,7 +580,7 @@ class SimConfig:
     @property
     def max_steps(self) -> int:
         """Number of environment steps until truncation."""
-        return int(round(self.horizon / self.env_dt))
+        return round(self.horizon / self.env_dt)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -585,17 +628,25 @@ class Scenario:
         if n == 0:
             raise _fail(o, "agents", "needs at least one follower")
         if len(self.nominal) != n:
-            raise _fail(o, "nominal", f"length {len(self.nominal)} != number of agents {n}")
+            raise _fail(
+                o, "nominal", f"length {len(self.nominal)} != number of agents {n}"
+            )
         if self.graph.size != n:
-            raise _fail(o, "graph", f"graph has {self.graph.size} followers, agents has {n}")
+            raise _fail(
+                o, "graph", f"graph has {self.graph.size} followers, agents has {n}"
+            )
         names = [a.name for a in self.agents]
         if len(set(names)) != n:
             raise _fail(o, "agents", "agent names must be unique")
         for a, nom in zip(self.agents, self.nominal, strict=True):
             if nom.order != a.order:
-                raise _fail(o, "nominal", f"{a.name}: nominal order {nom.order} != {a.order}")
+                raise _fail(
+                    o, "nominal", f"{a.name}: nominal order {nom.order} != {a.order}"
+                )
             if nom.kind != a.kind:
-                raise _fail(o, "nominal", f"{a.name}: nominal kind {nom.kind} != {a.kind}")
+                raise _fail(
+                    o, "nominal", f"{a.name}: nominal kind {nom.kind} != {a.kind}"
+                )
             too_long = [d for d in a.delays if d > self.sim.state_delay_max + 1e-12]
             if too_long:
                 raise _fail(
@@ -654,7 +705,9 @@ def apply_overrides(scenario: Scenario, overrides: Mapping[str, Any]) -> Scenari
         if key in top_names:
             top[key] = value
             continue
-        owners = [s for s in _FLAT_SECTIONS if key in _field_names(getattr(scenario, s))]
+        owners = [
+            s for s in _FLAT_SECTIONS if key in _field_names(getattr(scenario, s))
+        ]
         if len(owners) != 1:
             raise TypeError(f"unknown scenario override {key!r}")
         sections[owners[0]][key] = value

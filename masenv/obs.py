@@ -72,12 +72,12 @@ class ObsLayout:
         return self.NEIGHBOURS + slot * self.neighbour_stride
 
     @property
-    def KIND(self) -> int:  # noqa: N802 - index constant, reads like the others
+    def KIND(self) -> int:
         """Start of the agent-type one-hot."""
         return self.NEIGHBOURS + self.max_in_degree * self.neighbour_stride
 
     @property
-    def TIME(self) -> int:  # noqa: N802
+    def TIME(self) -> int:
         """Index of the normalised time feature."""
         return self.KIND + self.n_kinds
 

@@ -41,7 +41,9 @@ def get(name: str) -> Scenario:
     try:
         factory = _REGISTRY[name]
     except KeyError:
-        raise ValueError(f"unknown scenario {name!r}; known: {', '.join(_REGISTRY)}") from None
+        raise ValueError(
+            f"unknown scenario {name!r}; known: {', '.join(_REGISTRY)}"
+        ) from None
     return factory()
 
 

@@ -80,11 +80,20 @@ def paper_agents() -> tuple[AgentConfig, ...]:
                     _lin(-1.0, 2),
                     _fn("xabsx", -0.2, 2),
                     _fn("sin", 0.3, 2, True),
-                    Term(coef=0.2, kind="linear", state=1, delayed=True, kind2="cos", state2=1),
+                    Term(
+                        coef=0.2,
+                        kind="linear",
+                        state=1,
+                        delayed=True,
+                        kind2="cos",
+                        state2=1,
+                    ),
                 ),
             ),
             delays=(0.4, 0.25),
-            disturbances=(Sinusoid(state=2, amplitude=0.15, freq=0.8, phase=math.pi / 2),),
+            disturbances=(
+                Sinusoid(state=2, amplitude=0.15, freq=0.8, phase=math.pi / 2),
+            ),
             actuator=_backlash(0.9, 0.40, -0.35),
             x0=(-0.3, 0.0),
         ),
@@ -132,7 +141,9 @@ def paper_agents() -> tuple[AgentConfig, ...]:
                 (_lin(-1.0 / quad_b_lag, 3), _lin(0.1, 3, True)),
             ),
             delays=(0.15, 0.25, 0.1),
-            disturbances=(Sinusoid(state=2, amplitude=0.15, freq=0.4, phase=1.0 + math.pi / 2),),
+            disturbances=(
+                Sinusoid(state=2, amplitude=0.15, freq=0.4, phase=1.0 + math.pi / 2),
+            ),
             actuator=_backlash(1.0, 0.12, -0.08),
             x0=(0.1, 0.0, 0.0),
         ),
@@ -169,7 +180,10 @@ def identified(
     slope = act.slope if act.kind in ("none", "backlash") else 1.0
     ident = act.scaled(gap_factor=1.0 - error, slope_factor=1.0 - error)
     return NominalAgent(
-        kind=agent.kind, order=agent.order, gain=gain_factor * agent.gain * slope, actuator=ident
+        kind=agent.kind,
+        order=agent.order,
+        gain=gain_factor * agent.gain * slope,
+        actuator=ident,
     )
 
 

@@ -37,7 +37,9 @@ PI_IDENTIFIED_THRESHOLD_FACTOR = 0.9
 
 def _map_agents(scn: Scenario, name: str, **changes: object) -> Scenario:
     agents = tuple(dataclasses.replace(a, **changes) for a in scn.agents)  # type: ignore[arg-type]
-    return scn.replace(name=name, agents=agents, nominal=tuple(identified(a) for a in agents))
+    return scn.replace(
+        name=name, agents=agents, nominal=tuple(identified(a) for a in agents)
+    )
 
 
 def no_delay() -> Scenario:
@@ -65,9 +67,14 @@ def pi_actuator() -> Scenario:
     ident = dataclasses.replace(
         true_pi,
         pi_weights=tuple(
-            p * f for p, f in zip(true_pi.pi_weights, PI_IDENTIFIED_WEIGHT_FACTORS, strict=True)
+            p * f
+            for p, f in zip(
+                true_pi.pi_weights, PI_IDENTIFIED_WEIGHT_FACTORS, strict=True
+            )
         ),
-        pi_thresholds=tuple(r * PI_IDENTIFIED_THRESHOLD_FACTOR for r in true_pi.pi_thresholds),
+        pi_thresholds=tuple(
+            r * PI_IDENTIFIED_THRESHOLD_FACTOR for r in true_pi.pi_thresholds
+        ),
     )
     scn = default()
     agents = tuple(dataclasses.replace(a, actuator=true_pi) for a in scn.agents)
@@ -87,7 +94,8 @@ def homogeneous() -> Scenario:
     ugv = paper_agents()[0]
     x0s = (0.3, -0.3, 0.5, -0.5, 0.1)  # the paper scenario's initial outputs
     agents = tuple(
-        dataclasses.replace(ugv, name=f"UGV-{j}", x0=(x0, 0.0)) for j, x0 in enumerate(x0s)
+        dataclasses.replace(ugv, name=f"UGV-{j}", x0=(x0, 0.0))
+        for j, x0 in enumerate(x0s)
     )
     return Scenario(
         name="homogeneous",
@@ -120,7 +128,9 @@ def _scale_term(t: Term, s: float) -> Term:
     return dataclasses.replace(t, coef=t.coef * s)
 
 
-def _random_agent(rng: np.random.Generator, j: int, templates: tuple[AgentConfig, ...]) -> AgentConfig:
+def _random_agent(
+    rng: np.random.Generator, j: int, templates: tuple[AgentConfig, ...]
+) -> AgentConfig:
     tpl = templates[int(rng.integers(len(templates)))]
     r = LARGE_RANGES
     coef = float(rng.uniform(*r["coef_scale"]))
@@ -142,7 +152,10 @@ def _random_agent(rng: np.random.Generator, j: int, templates: tuple[AgentConfig
             ),
         ),
         actuator=ActuatorConfig(
-            kind="backlash", slope=tpl.actuator.slope, gap_right=gap, gap_left=-gap * asym
+            kind="backlash",
+            slope=tpl.actuator.slope,
+            gap_right=gap,
+            gap_left=-gap * asym,
         ),
     )
 
@@ -151,17 +164,25 @@ def _random_graph(rng: np.random.Generator, n: int) -> GraphConfig:
     adj = np.zeros((n, n))
     n_pin = max(1, round(LARGE_PIN_FRACTION * n))
     pinned = rng.choice(n, size=n_pin, replace=False)
-    order = np.concatenate([pinned, rng.permutation(np.setdiff1d(np.arange(n), pinned))])
+    order = np.concatenate(
+        [pinned, rng.permutation(np.setdiff1d(np.arange(n), pinned))]
+    )
     for pos in range(n_pin, n):  # spanning forest rooted at the pinned followers
         j, parent = order[pos], order[int(rng.integers(pos))]
         adj[j, parent] = 1.0
     for j in range(n):
         for k in rng.permutation(n):
-            if k != j and adj[j].sum() < LARGE_MAX_IN_DEGREE and rng.random() < LARGE_EDGE_PROB:
+            if (
+                k != j
+                and adj[j].sum() < LARGE_MAX_IN_DEGREE
+                and rng.random() < LARGE_EDGE_PROB
+            ):
                 adj[j, k] = 1.0
     pin = np.zeros(n)
     pin[pinned] = 1.0
-    return GraphConfig(adjacency=tuple(map(tuple, adj.tolist())), pinning=tuple(pin.tolist()))
+    return GraphConfig(
+        adjacency=tuple(map(tuple, adj.tolist())), pinning=tuple(pin.tolist())
+    )
 
 
 def large(n: int, seed: int) -> Scenario:
