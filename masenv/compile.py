@@ -139,25 +139,29 @@ def compile_scenario(scn: Scenario) -> Compiled:
 
     tf_list: list[float] = []
     ti_list: list[list[int]] = []
-    ptr = np.zeros((2, n_agents + 1), dtype=np.int64)
+    ptr = np.zeros((3, n_agents + 1), dtype=np.int64)
     for j, a in enumerate(scn.agents):
+        frozen: list[tuple[float, list[int]]] = []
+        live: list[tuple[float, list[int]]] = []
         for i, eq in enumerate(a.drift):
             for term in eq:
-                tf_list.append(term.coef)
+                k1 = TERM_KINDS.index(term.kind)
                 k2 = -1 if term.kind2 is None else TERM_KINDS.index(term.kind2)
-                ti_list.append(
-                    [
-                        j,
-                        i,
-                        TERM_KINDS.index(term.kind),
-                        term.state - 1,
-                        int(term.delayed),
-                        k2,
-                        term.state2 - 1,
-                        int(term.delayed2),
-                    ]
-                )
+                # a factor on a zero-delay state reads the current state: it must be
+                # re-evaluated at every RK4 stage, not frozen (delay_spread keeps 0)
+                d1 = term.delayed and a.delays[term.state - 1] > 0.0
+                d2 = term.delayed2 and a.delays[term.state2 - 1] > 0.0
+                live1 = k1 != 0 and not d1  # const (kind 0) reads nothing
+                live2 = k2 > 0 and not d2
+                row = [j, i, k1, term.state - 1, int(d1)]
+                row += [k2, term.state2 - 1, int(d2), live1 + 2 * live2]
+                (live if live1 or live2 else frozen).append((term.coef, row))
+        ptr[2, j] = len(tf_list) + len(frozen)
+        for coef, row in frozen + live:
+            tf_list.append(coef)
+            ti_list.append(row)
         ptr[0, j + 1] = len(tf_list)
+    ptr[2, n_agents] = len(tf_list)
     tf = np.asarray(tf_list, dtype=np.float64)
     ti = np.asarray(ti_list, dtype=np.int64).reshape(-1, K.TI_SIZE)
 

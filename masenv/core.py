@@ -20,7 +20,10 @@ from masenv.config import Scenario
 from masenv.obs import ObsLayout
 from masenv.types import BoolArray, FloatArray
 
-__all__ = ["BatchedCore"]
+__all__ = ["LAG_SNAP", "BatchedCore"]
+
+#: Lags (in plant steps) closer than this to an integer are treated as integers.
+LAG_SNAP = 1e-9
 
 
 class BatchedCore:
@@ -176,7 +179,11 @@ class BatchedCore:
 
         self.x[b] = x0
         self.hist[b] = x0[None]
-        self.dly[b] = delays / sim.dt
+        lag = delays / sim.dt
+        whole = np.rint(lag)
+        # delays given in decimal seconds: snap lags within round-off of a whole
+        # number of steps, so they are exact shifts of the ring buffer
+        self.dly[b] = np.where(np.abs(lag - whole) < LAG_SNAP, whole, lag)
         self.ag[b] = 0.0
         self.ag[b, :, K.AG_W] = p.ap[:, K.AP_W0]
         self.ag[b, :, K.AG_YMEAS] = x0[:, 0] + y_noise

@@ -156,9 +156,12 @@ class ConsensusEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
         self.agents = list(self.possible_agents)
         self._steps = 0
         self._history = [self._snapshot()] if self.render_mode is not None else []
-        return dict(zip(self.agents, obs, strict=True)), self._infos(
-            np.zeros(len(self.agents), bool)
-        )
+        infos = self._infos(np.zeros(len(self.agents), bool))
+        for info in infos.values():
+            # No episode-end flag at reset: SuperSuit's auto-reset merges reset infos
+            # over the final step's infos, and False here would hide its True.
+            del info["TimeLimit.truncated"]
+        return dict(zip(self.agents, obs, strict=True)), infos
 
     # ------------------------------------------------------------------------ step
     def _actions_array(

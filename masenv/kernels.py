@@ -39,7 +39,9 @@ name              shape                        content
 Static parameters (from :func:`masenv.compile.compile_scenario`): ``sp`` float and
 ``si`` int scalars (``SP_*``/``SI_*``), ``ap`` (N, AP) / ``ai`` (N, AI) per-agent
 floats / ints, ``api`` (N, M, 2) PI weights and thresholds, terms ``tf`` (T,) and
-``ti`` (T, TI), ``ptr`` (2, N + 1) term/disturbance offsets per agent, ``dist_idx``
+``ti`` (T, TI) with each agent's frozen terms (constant or delayed factors only)
+before its live ones, ``ptr`` (3, N + 1): term, disturbance and first-live-term
+offsets per agent, ``dist_idx``
 (C, 2), neighbour slots ``nb_i``/``nb_w`` (N, D), links ``edge_i`` (E, 2), leader
 components ``lc`` (L, 3), Markov table ``mk`` (K, K + 1).
 
@@ -120,7 +122,8 @@ TI_D1 = 4
 TI_K2 = 5
 TI_S2 = 6
 TI_D2 = 7
-TI_SIZE = 8
+TI_LIVE = 8  # bit 0: factor 1 reads the current state, bit 1: factor 2 does
+TI_SIZE = 9
 # ag: per-env per-agent signals
 AG_W = 0  # actuator output w(u)
 AG_U = 1  # command held over the current env step
@@ -265,7 +268,6 @@ def _actuator(
 # --------------------------------------------------------------------- right-hand side
 @njit(cache=True, inline="always")
 def _rhs(
-    j: int,
     n: int,
     xs: np.ndarray,
     w: float,
@@ -274,69 +276,51 @@ def _rhs(
     dsum: np.ndarray,
     tf_pre: np.ndarray,
     ti: np.ndarray,
-    t_lo: int,
-    t_hi: int,
+    live_lo: int,
+    live_hi: int,
     out: np.ndarray,
 ) -> None:
-    """Evaluate eq. (1) for agent j at stage state ``xs`` (frozen parts: ``base``)."""
+    """Evaluate eq. (1) for one agent at stage state ``xs`` (frozen parts: ``base``)."""
     for i in range(n):
         out[i] = base[i] + dsum[i]
     for i in range(n - 1):
         out[i] += xs[i + 1]
     out[n - 1] += gain * w
-    for q in range(t_lo, t_hi):
-        pre = tf_pre[q]
-        if pre == 0.0:
-            continue
-        k1 = ti[q, TI_K1]
-        k2 = ti[q, TI_K2]
-        cur1 = k1 != 0 and ti[q, TI_D1] == 0
-        cur2 = k2 > 0 and ti[q, TI_D2] == 0
-        if not (cur1 or cur2):
-            continue
-        v = pre
-        if cur1:
-            v *= term_fn(k1, xs[ti[q, TI_S1]])
-        if cur2:
-            v *= term_fn(k2, xs[ti[q, TI_S2]])
+    for q in range(live_lo, live_hi):
+        v = tf_pre[q]
+        live = ti[q, TI_LIVE]
+        if live & 1:
+            v *= term_fn(ti[q, TI_K1], xs[ti[q, TI_S1]])
+        if live & 2:
+            v *= term_fn(ti[q, TI_K2], xs[ti[q, TI_S2]])
         out[ti[q, TI_EQ]] += v
 
 
 @njit(cache=True, inline="always")
 def _prepare_terms(
-    j: int,
     n: int,
     xd: np.ndarray,
     tf: np.ndarray,
     ti: np.ndarray,
     t_lo: int,
+    live_lo: int,
     t_hi: int,
     tf_pre: np.ndarray,
     base: np.ndarray,
 ) -> None:
-    """Fold the frozen (delayed and constant) factors of every term of agent j."""
+    """Sum the frozen terms into ``base``; fold frozen factors of live terms."""
     for i in range(n):
         base[i] = 0.0
     for q in range(t_lo, t_hi):
-        k1 = ti[q, TI_K1]
-        k2 = ti[q, TI_K2]
         v = tf[q]
-        cur = False
-        if k1 != 0:
-            if ti[q, TI_D1] == 1:
-                v *= term_fn(k1, xd[ti[q, TI_S1]])
-            else:
-                cur = True
-        if k2 > 0:
-            if ti[q, TI_D2] == 1:
-                v *= term_fn(k2, xd[ti[q, TI_S2]])
-            else:
-                cur = True
-        if cur:
-            tf_pre[q] = v
-        else:
-            tf_pre[q] = 0.0
+        if ti[q, TI_D1] == 1:
+            v *= term_fn(ti[q, TI_K1], xd[ti[q, TI_S1]])
+        if ti[q, TI_K2] > 0 and ti[q, TI_D2] == 1:
+            v *= term_fn(ti[q, TI_K2], xd[ti[q, TI_S2]])
+        if q < live_lo:
             base[ti[q, TI_EQ]] += v
+        else:
+            tf_pre[q] = v
 
 
 @njit(cache=True, inline="always")
@@ -381,10 +365,12 @@ def plant_substep(
     dist: np.ndarray,
     scratch: np.ndarray,
     tf_pre: np.ndarray,
+    xnew: np.ndarray,
 ) -> bool:
     """Advance env ``b`` by one plant step from ``tick``; False if it diverged.
 
-    ``scratch`` is a (10, n) work array; ``tf_pre`` a (T,) work array.
+    ``scratch`` (10, n), ``tf_pre`` (T,) and ``xnew`` (N, n) are work arrays. The new
+    state is committed only if every agent stays finite and inside the bound.
     """
     dt = sp[SP_DT]
     umax = sp[SP_UMAX]
@@ -409,40 +395,36 @@ def plant_substep(
         w = _actuator(ap, ai, api, ag, piz, b, j, u, t)
         for i in range(n):
             xd[i] = ring_read(hist, b, tick, dly[b, j, i], j, i)
-        t_lo, t_hi = ptr[0, j], ptr[0, j + 1]
+        t_lo, t_hi, live_lo = ptr[0, j], ptr[0, j + 1], ptr[2, j]
         d_lo, d_hi = ptr[1, j], ptr[1, j + 1]
-        _prepare_terms(j, n, xd, tf, ti, t_lo, t_hi, tf_pre, base)
+        _prepare_terms(n, xd, tf, ti, t_lo, live_lo, t_hi, tf_pre, base)
         _disturbance(dist, dist_idx, b, d_lo, d_hi, t, n, d0)
         _disturbance(dist, dist_idx, b, d_lo, d_hi, t + half, n, dh)
         _disturbance(dist, dist_idx, b, d_lo, d_hi, t + dt, n, d1)
         gain = ap[j, AP_GAIN]
         xj = x[b, j]
-        _rhs(j, n, xj, w, gain, base, d0, tf_pre, ti, t_lo, t_hi, k1)
+        _rhs(n, xj, w, gain, base, d0, tf_pre, ti, live_lo, t_hi, k1)
         for i in range(n):
             xs[i] = xj[i] + half * k1[i]
-        _rhs(j, n, xs, w, gain, base, dh, tf_pre, ti, t_lo, t_hi, k2)
+        _rhs(n, xs, w, gain, base, dh, tf_pre, ti, live_lo, t_hi, k2)
         for i in range(n):
             xs[i] = xj[i] + half * k2[i]
-        _rhs(j, n, xs, w, gain, base, dh, tf_pre, ti, t_lo, t_hi, k3)
+        _rhs(n, xs, w, gain, base, dh, tf_pre, ti, live_lo, t_hi, k3)
         for i in range(n):
             xs[i] = xj[i] + dt * k3[i]
-        _rhs(j, n, xs, w, gain, base, d1, tf_pre, ti, t_lo, t_hi, k4)
+        _rhs(n, xs, w, gain, base, d1, tf_pre, ti, live_lo, t_hi, k4)
         for i in range(n):
             v = xj[i] + (dt / 6.0) * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
             if not (abs(v) <= bound):  # also catches NaN
                 ok = False
-            xs[i] = v
-        if ok:
-            for i in range(n):
-                xj[i] = xs[i]
-        else:
-            break
-    if not ok:
-        return False
+            xnew[j, i] = v
+        if not ok:
+            return False  # nothing committed: the env stays at time t, all finite
     nxt = (tick + 1) % hist.shape[1]
     for j in range(n_agents):
         for i in range(ai[j, AI_ORDER]):
-            hist[b, nxt, j, i] = x[b, j, i]
+            x[b, j, i] = xnew[j, i]
+            hist[b, nxt, j, i] = xnew[j, i]
     ev[b, EV_STEP] += 1
     return True
 
@@ -712,6 +694,7 @@ def core_step(
     umax = sp[SP_UMAX]
     scratch = np.zeros((10, max(si[SI_NMAX], 1)))
     tf_pre = np.zeros(max(tf.shape[0], 1))
+    xnew = np.zeros((n_agents, max(si[SI_NMAX], 1)))
     for b in range(x.shape[0]):
         if ev[b, EV_DIVERGED] != 0:
             continue
@@ -743,11 +726,14 @@ def core_step(
                 dist,
                 scratch,
                 tf_pre,
+                xnew,
             )
             if not ok:
                 ev[b, EV_DIVERGED] = 1
                 break
             measure(b, sp, si, x, ag, ev, key)
+            if si[SI_COMM] == COMM_NONE and s < n_sub - 1:
+                continue  # instantaneous links: only the last delivery is observed
             communicate(
                 b,
                 tk + 1,

@@ -1,0 +1,76 @@
+"""Scripted controllers and actuator compensators (numpy + numba only).
+
+``make(name, ctx, **options)`` builds a registered controller from a
+:class:`ControlContext` (never from the true plant); ``options`` override fields of
+the controller's parameter dataclass (unknown names raise ``TypeError``).
+
+==================  ==========================================================
+name                controller (method-spec section)
+==================  ==========================================================
+``atcbaic``         the paper's scheme, 4.2-4.6
+``atcbaic-nocomp``  (a) identity inverse, u = sat(u_d), 5.1 a
+``lk``              (b) LK-style: current-state regressors + capped kappa damping
+``dsc``             (c) dynamic surface control: q = 0, eta = nu, 5.1 c
+``pid``             (d) linear consensus PID with the approximate inverse, 5.1 d
+==================  ==========================================================
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+from typing import Any
+
+from controllers.atcbaic import Atcbaic, AtcbaicParams
+from controllers.base import ControlContext, Controller
+from controllers.pid import Pid, PidParams
+
+__all__ = ["Atcbaic", "AtcbaicParams", "ControlContext", "Controller", "Pid"]
+__all__ += ["PidParams", "defaults", "make", "names"]
+
+_Factory = Callable[[ControlContext, Any, str], Controller]
+
+#: name -> (controller class, default parameters)
+_REGISTRY: dict[str, tuple[_Factory, Any]] = {
+    "atcbaic": (Atcbaic, AtcbaicParams()),
+    "atcbaic-nocomp": (Atcbaic, AtcbaicParams(backlash_compensation=False)),
+    "lk": (Atcbaic, AtcbaicParams(regressor_lags=(), lk_damping=True)),
+    "dsc": (Atcbaic, AtcbaicParams(compensation=False)),
+    "pid": (Pid, PidParams()),
+}
+
+
+def names() -> list[str]:
+    """Names of the registered controllers."""
+    return list(_REGISTRY)
+
+
+def defaults(name: str) -> Any:
+    """Default parameter dataclass of controller ``name``."""
+    return _lookup(name)[1]
+
+
+def make(name: str, ctx: ControlContext, **options: Any) -> Controller:
+    """Build controller ``name`` for ``ctx``; ``options`` override its parameters.
+
+    Examples
+    --------
+    >>> from dataclasses import replace
+    >>> from masenv.scenarios import get
+    >>> scn = get("default")
+    >>> scn = scn.replace(sim=replace(scn.sim, substeps=1))
+    >>> ctx = ControlContext.from_scenario(scn)
+    >>> make("atcbaic", ctx, regressor_lags=(0.1, 0.2)).name
+    'atcbaic'
+    """
+    factory, base = _lookup(name)
+    params = dataclasses.replace(base, **options) if options else base
+    return factory(ctx, params, name)
+
+
+def _lookup(name: str) -> tuple[_Factory, Any]:
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        known = ", ".join(_REGISTRY)
+        raise ValueError(f"unknown controller {name!r}; known: {known}") from None

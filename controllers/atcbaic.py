@@ -1,0 +1,1173 @@
+r"""ATCBAIC: observer-based adaptive consensus control with backlash compensation.
+
+The controller of Li et al. [1]_, Fig. 1(a), equations (T1.1)-(T1.17), as restated
+and corrected in method-spec 4.2 (consistency corrections: (T1.5) is the filter
+:math:`\iota \dot\varsigma + \varsigma = \alpha`; ":math:`\mathcal{B}_j \hat y_r`" in
+(T1.6) is :math:`\mathcal{B}_j \dot y_r`; :math:`c_{j,1}\nu_{j,1}` sits inside the
+:math:`1/\mathcal{H}_j` bracket; the :math:`q_{j,1}` entering (T1.12)/(T1.17) is
+:math:`Q_{j,1} = \mathcal{H}_j q_{j,1}`; (T1.16) leaks to the nominal :math:`q_0`
+and is projected), with the NN state observer of method-spec 4.3, the RBF
+regressors of 4.4 and the approximate inverse compensators of 3.3. One numba kernel
+call per tick computes every agent of every environment; state arrays carry
+leading (B, N) axes. Orders 1..4 are padded to the largest order with masks.
+
+The baselines of method-spec 5.1 (a)-(c) are flags of the same kernel
+(:class:`AtcbaicParams`): ``backlash_compensation=False`` (identity inverse),
+``lk_damping=True`` with ``regressor_lags=()`` (LK-style), ``compensation=False``
+(DSC: :math:`q \equiv 0`, :math:`\eta \equiv \nu`).
+
+Symbol table (index i is 1-based in the paper and stored at position ``i - 1``;
+``(B, N, n)`` means padded to the largest order n):
+
+===============  ===========================  =============  =====================
+code             paper symbol                 shape          equation
+===============  ===========================  =============  =====================
+``x_hat``        \hat x_{j,i}                 (B, N, n)      observer, spec 4.3
+``y_tilde``      \tilde y_j = y_j - \hat y_j  (B, N)         (T1.6), (T1.10)
+``nu``           \nu_{j,i}                    (B, N, n)      (T1.1), (T1.2)
+``eta``          \eta_{j,i}                   (B, N, n)      (T1.3), (T1.4)
+``varsigma``     \varsigma_{j,i}, i >= 2      (B, N, n)      (T1.5)
+``alpha``        \alpha_{j,i}; last = u_rho   (B, N, n)      (T1.6), (T1.10)
+``u_rho``        u_{j,\varrho}                (B, N)         (T1.14)
+``u_d``          u_{j,d} = \hat q_j u_rho     (B, N)         (T1.13)
+``u``            u_j = sat(B^-1[u_d])         (B, N)         (T1.13), spec 3.3
+``q``            q_{j,i}                      (B, N, n)      (T1.9), (T1.12), (T1.17)
+``q_hat``        \hat q_j                     (B, N)         (T1.16)
+``q0``           q_{j,0} = 1 / \hat b_j       (N,)           spec 3.4
+``theta_hat``    \hat\vartheta_{j,i}          (B, N, n, M')  (T1.7), (T1.11), (T1.15)
+``theta_L``      \hat\vartheta_{j,L}          (B, N, D, G)   (T1.8)
+``psi``          \psi_{j,i}                   (B, N, n, M')  spec 4.4
+``psi_L``        \psi_{j,L}                   (B, N, D, G)   spec 4.4
+``nn``           \hat\vartheta^T \psi         (B, N, n)      (T1.6), (T1.10)
+``F_L``          -sum_k a_jk \dot{\hat y}_k   (B, N)         (T1.6), spec 4.4
+``H``            \mathcal{H}_j                (B, N)         sum_k a_jk + B_j
+``B_pin``        \mathcal{B}_j                (B, N)         (T1.1), from obs
+``c``            c_{j,i}                      (N, n)         (T1.6)-(T1.17)
+``k``            k_{j,i}                      (N, n)         observer gains, 4.3
+``iota``         \iota_{j,i}                  (N, n)         (T1.5)
+``lr``           \tau_{j,i} (adaptation)      (N, n)         (T1.7), (T1.11), (T1.15)
+``sigma``        \gamma_{j,i} (sigma-mod.)    (N, n)         (T1.7), (T1.11), (T1.15)
+``lr_L``         \tau_{j,L}                   scalar         (T1.8)
+``sigma_L``      \gamma_{j,L}                 scalar         (T1.8)
+``lr_rho``       \tau_{j,\varrho}             scalar         (T1.16)
+``sigma_rho``    \gamma_{j,\varrho}           scalar         (T1.16)
+``kappa``        \kappa_{j,i}(\hat x)         scalar         LK damping, spec 5.1 b
+===============  ===========================  =============  =====================
+
+M' = M x (number of design lags, at least 1) own-network nodes per step; D = number
+of neighbour slots, G = grid nodes per neighbour. The paper's adaptation rates
+:math:`\tau_{j,i}` are called ``lr`` to keep :math:`\tau` for delays.
+
+References
+----------
+.. [1] H. Li, X. Y. Zhang, Z. Li et al., "Adaptive consensus control of heterogeneous
+   multi-agent time-delay systems with motor backlash compensator and its
+   application", Sci. China Inf. Sci. 69(4):149202, 2026.
+.. [2] J. A. Farrell, M. Polycarpou, M. Sharma and W. Dong, "Command filtered
+   backstepping", IEEE Trans. Autom. Control 54(6):1391-1395, 2009.
+.. [3] D. Swaroop, J. K. Hedrick, P. P. Yip and J. C. Gerdes, "Dynamic surface
+   control for a class of nonlinear systems", IEEE Trans. Autom. Control
+   45(10):1893-1899, 2000.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+from controllers.base import (
+    BlockLayout,
+    ControlContext,
+    block,
+    check_nonneg,
+    check_positive,
+)
+from controllers.compensator import (
+    INV_PARAM_SIZE,
+    INV_STATE_SIZE,
+    compensate,
+    inverse_params,
+    inverse_reset,
+)
+from controllers.rbf import diagonal_centres, rbf_diagonal, rbf_grid
+from masenv.types import FloatArray, IntArray
+
+__all__ = [
+    "CONSENSUS_SIGNALS",
+    "NEIGHBOUR_MODES",
+    "OBSERVER_INITS",
+    "Atcbaic",
+    "AtcbaicParams",
+]
+
+#: Neighbour-term modes of method-spec 4.4.
+NEIGHBOUR_MODES: tuple[str, ...] = ("nn", "broadcast")
+#: What (T1.1) uses for the neighbour outputs: the neighbours' estimates y_hat_k
+#: when they send them ("estimate", "auto" if message_dim >= 1) or the received
+#: measured y_k ("measured", "auto" without a message channel).
+CONSENSUS_SIGNALS: tuple[str, ...] = ("auto", "estimate", "measured")
+#: Observer initial conditions: x_hat(0) = 0 (spec 4.5) or x_hat_1(0) = y(0).
+OBSERVER_INITS: tuple[str, ...] = ("zero", "measured")
+#: Most design lags of the own regressors (finite-cover banks).
+MAX_LAGS = 8
+#: Tolerance when checking that a lag is a whole number of controller periods.
+_LAG_TOL = 1e-6
+
+
+# ============================================================== parameters
+@dataclass(frozen=True, slots=True, kw_only=True)
+class AtcbaicParams:
+    """Design parameters of ATCBAIC and its kernel-flag baselines.
+
+    Defaults are method-spec 4.5 ([R][V]: stable on the default scenario). Gains are
+    common to all agents; the observer gains follow each agent's order.
+
+    Parameters
+    ----------
+    c : float
+        Backstepping gain :math:`c_{j,i}`, all i (4.5: 4.0).
+    observer_bandwidth : float
+        :math:`\\omega_o`: observer gains :math:`k_{j,i}` are the coefficients of
+        :math:`(s + \\omega_o)^{n_j}` (4.3: 10 rad/s, i.e. (20, 100) for n = 2,
+        (30, 300, 1000) for n = 3).
+    iota : float
+        Command-filter time constant :math:`\\iota_{j,i}` (4.5: 0.02 s, must be
+        <= 0.02 here).
+    lr, sigma : float
+        Own-network adaptation rate :math:`\\tau_{j,i}` and sigma-modification
+        :math:`\\gamma_{j,i}` (4.5: 5.0, 0.05).
+    lr_L, sigma_L : float
+        Neighbour-network rate :math:`\\tau_{j,L}` and :math:`\\gamma_{j,L}`
+        (4.5: 50.0, 0.05).
+    lr_rho, sigma_rho : float
+        Inverse-gain rate :math:`\\tau_{j,\\varrho}` and leakage
+        :math:`\\gamma_{j,\\varrho}` (4.5: 0.02, 0.1).
+    q_hat_safeguards : bool
+        True (3.4): :math:`\\hat q` leaks to :math:`q_0` and is projected on
+        ``[q_hat_lower q0, q_hat_upper q0]``. False: (T1.16) as printed, leakage
+        to 0 and no projection.
+    q_hat_lower, q_hat_upper : float
+        Projection set as factors of :math:`q_0` (3.4: 1/3 and 3).
+    rbf_nodes : int
+        M, nodes per own-network bank (4.4: 11).
+    rbf_span : float
+        Diagonal centres evenly spaced in ``[-rbf_span, rbf_span]`` (4.4: 5).
+    rbf_width : float
+        Gaussian width b of the own networks (4.4: 2).
+    regressor_lags : tuple of float
+        Design lags :math:`\\bar\\tau` (s) of the own regressors, one bank each
+        (4.4: (0.2,)); ``()`` = current states only.
+    neighbour : {"nn", "broadcast"}
+        Neighbour term (4.4): ``nn`` learns :math:`F_{j,L}` on a grid over each
+        neighbour's received output; ``broadcast`` receives the neighbours'
+        :math:`\\hat y_k, \\dot{\\hat y}_k` as messages and uses
+        :math:`F_{j,L} = -\\sum_k a_{jk}\\dot{\\hat y}_k` exactly.
+    neighbour_lag : float
+        :math:`\\bar\\tau_L` (s) of the grid's velocity input (4.4: 0.1).
+    grid_y, grid_v : tuple of float
+        Grid lines in y and in velocity (4.4: {-2..2} and {-1, -0.5, 0, 0.5, 1}).
+    grid_width_y, grid_width_v : float
+        Grid widths (4.4: 1.0, 0.5).
+    backlash_compensation : bool
+        False gives baseline (a) of 5.1: identity inverse.
+    eps_inv : float
+        Direction dead-band of the backlash inverse (3.3: 1e-4).
+    pi_eps_factor : float
+        PI inverse regularisation for :math:`p_0 = 0` (3.3 item 4: 0.05).
+    compensation : bool
+        False gives baseline (c) of 5.1 (DSC): :math:`q \\equiv 0`,
+        :math:`\\eta \\equiv \\nu`.
+    lk_damping : bool
+        True adds the LK damping :math:`-\\kappa_{j,i}\\nu_{j,i}` of baseline (b).
+    lk_rho_bar, lk_eps, lk_tau_dot_max, lk_kappa_max : float
+        LK constants of 5.1 b: assumed Lipschitz bound :math:`\\bar\\rho` (0.5),
+        Young constant (0.5), :math:`\\dot\\tau_{max}` (0) and the cap (10).
+    consensus_signal : {"auto", "estimate", "measured"}
+        Neighbour outputs in (T1.1): ``estimate`` is the paper's
+        :math:`\\hat y_k`, received as message entry 0 (needs a message channel);
+        ``measured`` the received :math:`y_k`; ``auto`` picks ``estimate`` when
+        ``ctx.message_dim >= 1``. Until a neighbour's first packet arrives
+        (all-zero message) its :math:`y_k` is used.
+    observer_init : {"zero", "measured"}
+        ``zero``: :math:`\\hat x(0) = 0` (4.5). ``measured``:
+        :math:`\\hat x_1(0) = y(0)`, the rest 0.
+    """
+
+    c: float = 4.0
+    observer_bandwidth: float = 10.0
+    iota: float = 0.02
+    lr: float = 5.0
+    sigma: float = 0.05
+    lr_L: float = 50.0
+    sigma_L: float = 0.05
+    lr_rho: float = 0.02
+    sigma_rho: float = 0.1
+    q_hat_safeguards: bool = True
+    q_hat_lower: float = 1.0 / 3.0
+    q_hat_upper: float = 3.0
+    rbf_nodes: int = 11
+    rbf_span: float = 5.0
+    rbf_width: float = 2.0
+    regressor_lags: tuple[float, ...] = (0.2,)
+    neighbour: str = "nn"
+    neighbour_lag: float = 0.1
+    grid_y: tuple[float, ...] = (-2.0, -1.0, 0.0, 1.0, 2.0)
+    grid_v: tuple[float, ...] = (-1.0, -0.5, 0.0, 0.5, 1.0)
+    grid_width_y: float = 1.0
+    grid_width_v: float = 0.5
+    backlash_compensation: bool = True
+    eps_inv: float = 1e-4
+    pi_eps_factor: float = 0.05
+    compensation: bool = True
+    lk_damping: bool = False
+    lk_rho_bar: float = 0.5
+    lk_eps: float = 0.5
+    lk_tau_dot_max: float = 0.0
+    lk_kappa_max: float = 10.0
+    observer_init: str = "zero"
+    consensus_signal: str = "auto"
+
+    def __post_init__(self) -> None:
+        o = "AtcbaicParams"
+        for name in (
+            "c",
+            "observer_bandwidth",
+            "iota",
+            "rbf_span",
+            "rbf_width",
+            "neighbour_lag",
+            "grid_width_y",
+            "grid_width_v",
+            "eps_inv",
+            "pi_eps_factor",
+            "lk_eps",
+            "lk_kappa_max",
+            "q_hat_lower",
+            "q_hat_upper",
+        ):
+            check_positive(o, name, getattr(self, name))
+        for name in ("lr", "sigma", "lr_L", "sigma_L", "lr_rho", "sigma_rho"):
+            check_nonneg(o, name, getattr(self, name))
+        check_nonneg(o, "lk_rho_bar", self.lk_rho_bar)
+        check_nonneg(o, "lk_tau_dot_max", self.lk_tau_dot_max)
+        if self.lk_tau_dot_max >= 1.0:
+            raise ValueError(f"{o}.lk_tau_dot_max: must be < 1 (LK assumption)")
+        if not self.q_hat_lower < 1.0 < self.q_hat_upper:
+            raise ValueError(
+                f"{o}.q_hat_lower: need q_hat_lower < 1 < q_hat_upper so q0 is inside"
+            )
+        if not isinstance(self.rbf_nodes, int) or self.rbf_nodes < 1:
+            raise ValueError(f"{o}.rbf_nodes: must be an int >= 1")
+        lags = tuple(float(v) for v in self.regressor_lags)
+        object.__setattr__(self, "regressor_lags", lags)
+        if len(lags) > MAX_LAGS:
+            raise ValueError(f"{o}.regressor_lags: at most {MAX_LAGS} lags")
+        for v in lags:
+            check_nonneg(o, "regressor_lags", v)
+        for name in ("grid_y", "grid_v"):
+            vals = tuple(float(v) for v in getattr(self, name))
+            object.__setattr__(self, name, vals)
+            if not vals or not all(math.isfinite(v) for v in vals):
+                raise ValueError(f"{o}.{name}: needs >= 1 finite grid line")
+        if self.neighbour not in NEIGHBOUR_MODES:
+            raise ValueError(
+                f"{o}.neighbour: {self.neighbour!r} not in {NEIGHBOUR_MODES}"
+            )
+        if self.consensus_signal not in CONSENSUS_SIGNALS:
+            raise ValueError(
+                f"{o}.consensus_signal: {self.consensus_signal!r} not in "
+                f"{CONSENSUS_SIGNALS}"
+            )
+        if self.observer_init not in OBSERVER_INITS:
+            raise ValueError(
+                f"{o}.observer_init: {self.observer_init!r} not in {OBSERVER_INITS}"
+            )
+
+    def observer_gains(self, order: int) -> tuple[float, ...]:
+        """Gains k_1..k_n: coefficients of :math:`(s + \\omega_o)^n` (spec 4.3).
+
+        Examples
+        --------
+        >>> AtcbaicParams().observer_gains(3)
+        (30.0, 300.0, 1000.0)
+        """
+        w = self.observer_bandwidth
+        return tuple(float(math.comb(order, i) * w**i) for i in range(1, order + 1))
+
+
+# ============================================================ packed layout
+# state blocks (ids are compile-time constants of the kernel)
+_STATE_BLOCKS = (
+    "x_hat",
+    "varsigma",
+    "q",
+    "q_hat",
+    "theta_hat",
+    "theta_L",
+    "psi",
+    "psi_L",
+    "z",
+    "hist",
+    "hist_L",
+    "nu",
+    "eta",
+    "alpha",
+    "nn",
+    "signals",
+    "inverse",
+)
+(
+    X_HAT,
+    VARSIGMA,
+    Q,
+    Q_HAT,
+    THETA,
+    THETA_L,
+    PSI,
+    PSI_L,
+    ZBUF,
+    HIST,
+    HIST_L,
+    NU,
+    ETA,
+    ALPHA,
+    NN,
+    SIGNALS,
+    INVERSE,
+) = range(len(_STATE_BLOCKS))
+
+# scalar signals (block "signals")
+_SIGNALS = ("u_rho", "u_d", "u", "y_tilde", "H", "F_L", "yd_hat", "kappa_1")
+S_URHO, S_UD, S_U, S_YTILDE, S_H, S_FL, S_YDHAT, S_KAPPA1 = range(len(_SIGNALS))
+
+# per-agent parameter blocks
+_PARAM_BLOCKS = (
+    "general",
+    "c",
+    "k",
+    "iota",
+    "lr",
+    "sigma",
+    "centres",
+    "grid_y",
+    "grid_v",
+    "inverse",
+)
+P_GEN, P_C, P_K, P_IOTA, P_LR, P_SIGMA, P_CENTRES, P_GRIDY, P_GRIDV, P_INV = range(
+    len(_PARAM_BLOCKS)
+)
+# scalars of the "general" parameter block
+_GENERAL = (
+    "order",
+    "q0",
+    "q_min",
+    "q_max",
+    "q_leak",
+    "lr_L",
+    "sigma_L",
+    "lr_rho",
+    "sigma_rho",
+    "kappa_coef",
+    "kappa_max",
+    "inv_width2",
+    "inv_width2_y",
+    "inv_width2_v",
+    "tau_L",
+    "dt",
+    "u_max",
+    "message_scale",
+)
+(
+    G_ORDER,
+    G_Q0,
+    G_QMIN,
+    G_QMAX,
+    G_QLEAK,
+    G_LRL,
+    G_SIGL,
+    G_LRRHO,
+    G_SIGRHO,
+    G_KCOEF,
+    G_KMAX,
+    G_INVW2,
+    G_INVWY2,
+    G_INVWV2,
+    G_TAUL,
+    G_DT,
+    G_UMAX,
+    G_MSCALE,
+) = range(len(_GENERAL))
+
+# integer configuration header, then the two block tables and the lag list
+(
+    C_NMAX,  # padded order n
+    C_M,  # nodes per own bank
+    C_NBANKS,  # own banks per step (>= 1)
+    C_WITHLAG,  # 1 if the banks use lagged inputs
+    C_LH,  # own history ring length
+    C_LHL,  # neighbour history ring length
+    C_LAGL,  # neighbour lag in ticks
+    C_DEG,  # neighbour slots D
+    C_G,  # grid nodes per neighbour
+    C_MODE,  # 0 nn, 1 broadcast
+    C_YHATK,  # 1: (T1.1) uses the received y_hat_k, 0: the received y_k
+    C_COMP,  # command-filter compensation on
+    C_LK,  # LK damping on
+    C_OBSINIT,  # 1: x_hat_1(0) = y(0)
+    C_OY,  # obs index of y
+    C_OLW,  # obs index of B_j
+    C_OYR,  # obs index of y_r
+    C_OYDR,  # obs index of dy_r/dt
+    C_ONB,  # obs index of the first neighbour slot
+    C_OSTRIDE,  # neighbour slot stride
+    C_MD,  # message length
+    C_STAB,  # start of the state block table in cfg
+    C_PTAB,  # start of the parameter block table in cfg
+    C_LAGS,  # start of the lag list (ticks, C_NBANKS entries)
+    C_HEADER,
+) = range(25)
+MODE_NN, MODE_BROADCAST = 0, 1
+
+
+# ============================================================== equations
+@njit(cache=True)
+def consensus_error(
+    H: float, sum_a_yhat: float, B_pin: float, y_hat: float, y_r: float
+) -> float:
+    r"""Local neighbourhood consensus error, Eq. (T1.1).
+
+    .. math::
+
+        \nu_{j,1} = \sum_k a_{jk}(\hat y_j - \hat y_k) + \mathcal{B}_j(\hat y_j - y_r)
+                  = \mathcal{H}_j \hat y_j - \sum_k a_{jk}\hat y_k
+                    - \mathcal{B}_j y_r
+
+    Implements Eq. (T1.1) of [1]_ (``sum_a_yhat`` :math:`= \sum_k a_{jk}\hat y_k`).
+    """
+    return H * y_hat - sum_a_yhat - B_pin * y_r
+
+
+@njit(cache=True)
+def virtual_control_1(
+    H: float,
+    B_pin: float,
+    yd_r: float,
+    F_L: float,
+    c1: float,
+    nu1: float,
+    nn1: float,
+    k1: float,
+    y_tilde: float,
+) -> float:
+    r"""First virtual control, Eq. (T1.6) with the bracket of method-spec 4.2.
+
+    .. math::
+
+        \alpha_{j,1} = \frac{1}{\mathcal{H}_j}\bigl(\mathcal{B}_j \dot y_r
+            - \hat\vartheta_{j,L}^T\psi_{j,L} - c_{j,1}\nu_{j,1}\bigr)
+            - \hat\vartheta_{j,1}^T\psi_{j,1} - k_{j,1}\tilde y_j
+
+    Implements Eq. (T1.6) of [1]_. ``F_L`` is :math:`\hat\vartheta_{j,L}^T\psi_{j,L}`
+    (mode ``nn``) or the broadcast :math:`-\sum_k a_{jk}\dot{\hat y}_k`. An agent
+    with :math:`\mathcal{H}_j = 0` receives nothing and gets no consensus term.
+    """
+    inv_H = 1.0 / H if H > 0.0 else 0.0
+    return inv_H * (B_pin * yd_r - F_L - c1 * nu1) - nn1 - k1 * y_tilde
+
+
+@njit(cache=True)
+def virtual_control_i(
+    c_i: float,
+    nu_i: float,
+    nn_i: float,
+    k_i: float,
+    y_tilde: float,
+    varsigma_dot_i: float,
+    nu_prev: float,
+) -> float:
+    r"""Virtual control of step i >= 2, Eq. (T1.10); at i = n the control (T1.14).
+
+    .. math::
+
+        \alpha_{j,i} = -c_{j,i}\nu_{j,i} - \hat\vartheta_{j,i}^T\psi_{j,i}
+            - k_{j,i}\tilde y_j + \dot\varsigma_{j,i} - \nu_{j,i-1}
+
+    Implements Eqs. (T1.10) and (T1.14) of [1]_ (:math:`u_{j,\varrho}` is the same
+    expression at :math:`i = n`).
+    """
+    return -c_i * nu_i - nn_i - k_i * y_tilde + varsigma_dot_i - nu_prev
+
+
+@njit(cache=True)
+def command_filter_rate(alpha: float, varsigma: float, iota: float) -> float:
+    r"""First-order command filter, Eq. (T1.5).
+
+    .. math::
+
+        \dot\varsigma_{j,i+1} = \frac{\alpha_{j,i} - \varsigma_{j,i+1}}{\iota_{j,i}}
+
+    Implements Eq. (T1.5) of [1]_ (:math:`\iota\dot\varsigma + \varsigma = \alpha`).
+    """
+    return (alpha - varsigma) / iota
+
+
+@njit(cache=True)
+def compensation_rate(
+    c_i: float,
+    q_i: float,
+    q_next: float,
+    Q_prev: float,
+    varsigma_next: float,
+    alpha_i: float,
+) -> float:
+    r"""Command-filter compensation signal, Eqs. (T1.9), (T1.12), (T1.17).
+
+    .. math::
+
+        \dot q_{j,i} = -c_{j,i} q_{j,i} + q_{j,i+1} - Q_{j,i-1}
+            + (\varsigma_{j,i+1} - \alpha_{j,i}),
+        \qquad Q_{j,1} = \mathcal{H}_j q_{j,1},\; Q_{j,i} = q_{j,i}\ (i \ge 2)
+
+    Implements Eqs. (T1.9) (i = 1: ``Q_prev = 0``), (T1.12) and (T1.17) (i = n:
+    ``q_next = 0`` and no filter term) of [1]_, with the :math:`\mathcal{H}_j`
+    correction of method-spec 4.2.
+    """
+    return -c_i * q_i + q_next - Q_prev + (varsigma_next - alpha_i)
+
+
+@njit(cache=True)
+def observer_rate(drive: float, nn_i: float, k_i: float, y_tilde: float) -> float:
+    r"""NN state observer with output injection (method-spec 4.3).
+
+    .. math::
+
+        \dot{\hat x}_{j,i} = \hat x_{j,i+1} + \hat\vartheta_{j,i}^T\psi_{j,i}
+            + k_{j,i}\tilde y_j, \qquad
+        \dot{\hat x}_{j,n} = u_{j,\varrho} + \hat\vartheta_{j,n}^T\psi_{j,n}
+            + k_{j,n}\tilde y_j
+
+    ``drive`` is :math:`\hat x_{j,i+1}` (i < n) or :math:`u_{j,\varrho}` (i = n);
+    the observer models the compensated channel as :math:`b w \approx u_\varrho`.
+    """
+    return drive + nn_i + k_i * y_tilde
+
+
+@njit(cache=True, inline="always")
+def adapt_weights(
+    theta: FloatArray,
+    psi: FloatArray,
+    eta: float,
+    rate: float,
+    sigma: float,
+    dt: float,
+) -> None:
+    r"""Sigma-modified NN weight law, Eqs. (T1.7), (T1.8), (T1.11), (T1.15).
+
+    .. math::
+
+        \dot{\hat\vartheta} = \tau(\eta\,\psi - \gamma\hat\vartheta)
+
+    One forward-Euler step, in place. For (T1.8) ``rate`` is
+    :math:`\tau_{j,L}/\mathcal{H}_j` and ``eta`` is :math:`\eta_{j,1}`.
+    """
+    g = dt * rate
+    for m in range(theta.size):
+        theta[m] += g * (eta * psi[m] - sigma * theta[m])
+
+
+@njit(cache=True)
+def inverse_gain_step(
+    q_hat: float,
+    eta_n: float,
+    u_rho: float,
+    lr_rho: float,
+    sigma_rho: float,
+    q_leak: float,
+    q_min: float,
+    q_max: float,
+    dt: float,
+) -> float:
+    r"""Adaptive inverse gain, Eq. (T1.16) with the safeguards of method-spec 3.4.
+
+    .. math::
+
+        \dot{\hat q}_j = \tau_{j,\varrho}\bigl(-\eta_{j,n} u_{j,\varrho}
+            - \gamma_{j,\varrho}(\hat q_j - q_{j,0})\bigr),
+        \qquad \hat q_j \in [q_{min}, q_{max}]
+
+    One forward-Euler step followed by the projection (clipping). The paper-literal
+    law is ``q_leak = 0`` with an infinite projection set.
+    """
+    q = q_hat + dt * lr_rho * (-eta_n * u_rho - sigma_rho * (q_hat - q_leak))
+    return min(max(q, q_min), q_max)
+
+
+@njit(cache=True, inline="always")
+def lk_damping_gain(
+    order: int, i: int, x_hat: FloatArray, coef: float, kappa_max: float
+) -> float:
+    r"""State-dependent LK damping gain of baseline (b), method-spec 5.1.
+
+    .. math::
+
+        \kappa_{j,i} = \min\Bigl(\kappa_{max},\ \frac{n_j - i + 1}{2}
+            + \frac{\bar\rho_j^2}{2\varepsilon_{LK}(1 - \dot\tau_{max})}
+              \sum_{l \le i}(1 + \hat x_{j,l}^2)\Bigr)
+
+    ``coef`` is the fraction in front of the sum; ``i`` is 1-based.
+    """
+    s = 0.0
+    for m in range(i):
+        s += 1.0 + x_hat[m] * x_hat[m]
+    return min(kappa_max, 0.5 * (order - i + 1) + coef * s)
+
+
+@njit(cache=True, inline="always")
+def ring_fill(ring: FloatArray, value: float) -> None:
+    """Constant initial history: every slot of a ring holds ``value``."""
+    for s in range(ring.size):
+        ring[s] = value
+
+
+# ================================================================ kernel
+@njit(cache=True)
+def atcbaic_agent(
+    first: bool,
+    tick: int,
+    o: npt.NDArray[np.floating],
+    act: FloatArray,
+    st: FloatArray,
+    p: FloatArray,
+    cfg: IntArray,
+) -> None:
+    """One control tick of one agent: method-spec 4.6 steps 1-5."""
+    sb, pb = cfg[C_STAB], cfg[C_PTAB]
+    gen = block(p, cfg, pb, P_GEN)
+    c = block(p, cfg, pb, P_C)
+    k = block(p, cfg, pb, P_K)
+    iota = block(p, cfg, pb, P_IOTA)
+    lr = block(p, cfg, pb, P_LR)
+    sigma = block(p, cfg, pb, P_SIGMA)
+    centres = block(p, cfg, pb, P_CENTRES)
+    grid_y = block(p, cfg, pb, P_GRIDY)
+    grid_v = block(p, cfg, pb, P_GRIDV)
+    inv_par = block(p, cfg, pb, P_INV)
+
+    x_hat = block(st, cfg, sb, X_HAT)
+    varsigma = block(st, cfg, sb, VARSIGMA)
+    q = block(st, cfg, sb, Q)
+    q_hat_blk = block(st, cfg, sb, Q_HAT)
+    theta = block(st, cfg, sb, THETA)
+    theta_L = block(st, cfg, sb, THETA_L)
+    psi = block(st, cfg, sb, PSI)
+    psi_L = block(st, cfg, sb, PSI_L)
+    z = block(st, cfg, sb, ZBUF)
+    hist = block(st, cfg, sb, HIST)
+    hist_L = block(st, cfg, sb, HIST_L)
+    nu = block(st, cfg, sb, NU)
+    eta = block(st, cfg, sb, ETA)
+    alpha = block(st, cfg, sb, ALPHA)
+    nn = block(st, cfg, sb, NN)
+    sig = block(st, cfg, sb, SIGNALS)
+    inv_st = block(st, cfg, sb, INVERSE)
+
+    n = int(gen[G_ORDER])
+    n_pad = cfg[C_NMAX]
+    dt = gen[G_DT]
+    M = cfg[C_M]
+    n_banks = cfg[C_NBANKS]
+    nb_nodes = M * n_banks
+    with_lag = cfg[C_WITHLAG] != 0
+    lh, lhl = cfg[C_LH], cfg[C_LHL]
+    n_grid = cfg[C_G]
+    mode = cfg[C_MODE]
+    compensated = cfg[C_COMP] != 0
+    scale = gen[G_MSCALE]
+
+    # -- 1. read the observation ------------------------------------------------
+    y = float(o[cfg[C_OY]])
+    B_pin = float(o[cfg[C_OLW]])
+    y_r = float(o[cfg[C_OYR]])
+    yd_r = float(o[cfg[C_OYDR]])
+    if first and cfg[C_OBSINIT] == 1:
+        x_hat[0] = y
+
+    # -- own history (y, x_hat_2..n) at t, then lagged regressor inputs ---------
+    slot = tick % lh
+    for i in range(n):
+        value = y if i == 0 else x_hat[i]
+        z[i] = value  # row 0 of z: current inputs
+        ring = hist[i * lh : (i + 1) * lh]
+        if first:
+            ring_fill(ring, value)
+        ring[slot] = value
+    for bank in range(n_banks):
+        lag = cfg[cfg[C_LAGS] + bank]
+        past = (tick - lag + lh) % lh
+        for i in range(n):
+            z[(bank + 1) * n_pad + i] = hist[i * lh + past]
+
+    # -- neighbours: H_j, sum_k a_jk y_hat_k, F_L -------------------------------
+    H = B_pin
+    sum_a_yhat = 0.0
+    F_L = 0.0
+    tau_L = gen[G_TAUL]
+    lag_L = cfg[C_LAGL]
+    slot_L = tick % lhl
+    past_L = (tick - lag_L + lhl) % lhl
+    estimate = cfg[C_YHATK] != 0
+    for s in range(cfg[C_DEG]):
+        base = cfg[C_ONB] + s * cfg[C_OSTRIDE]
+        a = float(o[base])
+        if a <= 0.0:
+            continue
+        H += a
+        y_k = float(o[base + 1])
+        y_hat_k = y_k  # measured output, or the neighbour's y_hat_k if it sends it
+        if estimate and o[base + 2] != 0.0:  # an all-zero message: no packet yet
+            y_hat_k = float(o[base + 2]) * scale
+        sum_a_yhat += a * y_hat_k
+        if mode == MODE_BROADCAST:
+            F_L -= a * float(o[base + 3]) * scale  # -sum_k a_jk dy_hat_k/dt (4.4)
+        else:
+            ring = hist_L[s * lhl : (s + 1) * lhl]
+            if first:
+                ring_fill(ring, y_k)
+            ring[slot_L] = y_k
+            v_k = (y_k - ring[past_L]) / tau_L
+            g = psi_L[s * n_grid : (s + 1) * n_grid]
+            rbf_grid(g, a, y_k, v_k, grid_y, grid_v, gen[G_INVWY2], gen[G_INVWV2])
+            w = theta_L[s * n_grid : (s + 1) * n_grid]
+            for m in range(n_grid):
+                F_L += w[m] * g[m]  # theta_L^T psi_L
+
+    # -- 2. observer error and own regressors -----------------------------------
+    y_tilde = y - x_hat[0]
+    for i in range(n):
+        ps = psi[i * nb_nodes : (i + 1) * nb_nodes]
+        for bank in range(n_banks):
+            rbf_diagonal(
+                ps[bank * M : (bank + 1) * M],
+                z[0:n_pad],
+                z[(bank + 1) * n_pad : (bank + 2) * n_pad],
+                i + 1,
+                centres,
+                gen[G_INVW2],
+                with_lag,
+            )
+        th = theta[i * nb_nodes : (i + 1) * nb_nodes]
+        acc = 0.0
+        for m in range(nb_nodes):
+            acc += th[m] * ps[m]
+        nn[i] = acc  # theta_hat_i^T psi_i
+
+    # -- 3. backstepping: nu, alpha, filters, u_rho ------------------------------
+    lk = cfg[C_LK] != 0
+    kappa = 0.0
+    if lk:
+        kappa = lk_damping_gain(n, 1, x_hat, gen[G_KCOEF], gen[G_KMAX])
+    sig[S_KAPPA1] = kappa
+    nu[0] = consensus_error(H, sum_a_yhat, B_pin, x_hat[0], y_r)  # (T1.1)
+    alpha[0] = virtual_control_1(  # (T1.6)
+        H, B_pin, yd_r, F_L, c[0] + kappa, nu[0], nn[0], k[0], y_tilde
+    )
+    for i in range(1, n):
+        if first:
+            varsigma[i] = alpha[i - 1]  # (T1.5) initial condition
+        varsigma_dot = command_filter_rate(alpha[i - 1], varsigma[i], iota[i - 1])
+        nu[i] = x_hat[i] - varsigma[i]  # (T1.2)
+        if lk:
+            kappa = lk_damping_gain(n, i + 1, x_hat, gen[G_KCOEF], gen[G_KMAX])
+        alpha[i] = virtual_control_i(  # (T1.10); (T1.14) at i = n
+            c[i] + kappa, nu[i], nn[i], k[i], y_tilde, varsigma_dot, nu[i - 1]
+        )
+    u_rho = alpha[n - 1]
+
+    # compensated errors (T1.3), (T1.4); DSC: eta = nu
+    for i in range(n):
+        eta[i] = nu[i]
+    if compensated:
+        eta[0] = nu[0] - H * q[0]
+        for i in range(1, n):
+            eta[i] = nu[i] - q[i]
+
+    # -- 4. control: u_d = q_hat u_rho (T1.13), inverse and saturation ----------
+    q_hat = q_hat_blk[0]
+    u_d = q_hat * u_rho
+    u_max = gen[G_UMAX]
+    u = compensate(u_d, u_max, inv_par, inv_st)
+
+    # estimated output velocity (broadcast to out-neighbours)
+    drive = x_hat[1] if n > 1 else u_rho
+    yd_hat = observer_rate(drive, nn[0], k[0], y_tilde)
+    act[0] = u / u_max
+    if act.size >= 2:  # message: (y_hat_j, dy_hat_j/dt, 0, ...) / message_scale
+        act[1] = min(max(x_hat[0] / scale, -1.0), 1.0)
+    if act.size >= 3:
+        act[2] = min(max(yd_hat / scale, -1.0), 1.0)
+    sig[S_URHO] = u_rho
+    sig[S_UD] = u_d
+    sig[S_U] = u
+    sig[S_YTILDE] = y_tilde
+    sig[S_H] = H
+    sig[S_FL] = F_L
+    sig[S_YDHAT] = yd_hat
+
+    # -- 5. forward-Euler updates -----------------------------------------------
+    # NN weights (T1.7), (T1.11), (T1.15)
+    for i in range(n):
+        adapt_weights(
+            theta[i * nb_nodes : (i + 1) * nb_nodes],
+            psi[i * nb_nodes : (i + 1) * nb_nodes],
+            eta[i],
+            lr[i],
+            sigma[i],
+            dt,
+        )
+    # neighbour NN (T1.8)
+    if mode == MODE_NN and H > 0.0:
+        for s in range(cfg[C_DEG]):
+            if float(o[cfg[C_ONB] + s * cfg[C_OSTRIDE]]) > 0.0:
+                adapt_weights(
+                    theta_L[s * n_grid : (s + 1) * n_grid],
+                    psi_L[s * n_grid : (s + 1) * n_grid],
+                    eta[0],
+                    gen[G_LRL] / H,
+                    gen[G_SIGL],
+                    dt,
+                )
+    # adaptive inverse gain (T1.16)
+    q_hat_blk[0] = inverse_gain_step(
+        q_hat,
+        eta[n - 1],
+        u_rho,
+        gen[G_LRRHO],
+        gen[G_SIGRHO],
+        gen[G_QLEAK],
+        gen[G_QMIN],
+        gen[G_QMAX],
+        dt,
+    )
+    # compensation signals (T1.9), (T1.12), (T1.17), old values on the right
+    if compensated:
+        Q_prev = 0.0
+        for i in range(n):
+            q_next = q[i + 1] if i + 1 < n else 0.0
+            if i + 1 < n:
+                rate = compensation_rate(
+                    c[i], q[i], q_next, Q_prev, varsigma[i + 1], alpha[i]
+                )
+            else:
+                rate = compensation_rate(c[i], q[i], 0.0, Q_prev, 0.0, 0.0)
+            Q_prev = H * q[i] if i == 0 else q[i]
+            q[i] += dt * rate
+    # observer (spec 4.3); ascending order reads x_hat_{i+1} before its update
+    for i in range(n):
+        drive = x_hat[i + 1] if i + 1 < n else u_rho
+        x_hat[i] += dt * observer_rate(drive, nn[i], k[i], y_tilde)
+    # command filters (T1.5)
+    for i in range(1, n):
+        varsigma[i] += dt * command_filter_rate(alpha[i - 1], varsigma[i], iota[i - 1])
+
+
+@njit(cache=True)
+def atcbaic_step(
+    obs: npt.NDArray[np.floating],
+    out: FloatArray,
+    state: FloatArray,
+    ticks: IntArray,
+    par: FloatArray,
+    cfg: IntArray,
+) -> None:
+    """One control tick of every agent of every env (the only kernel call of act).
+
+    Parameters
+    ----------
+    obs : ndarray, shape (B, N, obs_dim)
+        Observations (layout :class:`masenv.obs.ObsLayout`).
+    out : ndarray, shape (B, N, 1 + message_dim)
+        Actions, overwritten.
+    state : ndarray, shape (B, N, S)
+        Packed controller state, advanced in place.
+    ticks : ndarray, shape (B,)
+        Ticks since reset per env, incremented.
+    par : ndarray, shape (N, P)
+        Packed per-agent parameters.
+    cfg : ndarray, int64
+        Configuration header and block tables.
+    """
+    for b in range(obs.shape[0]):
+        tick = ticks[b]
+        first = tick == 0
+        for j in range(obs.shape[1]):
+            out[b, j, :] = 0.0
+            atcbaic_agent(first, tick, obs[b, j], out[b, j], state[b, j], par[j], cfg)
+        ticks[b] = tick + 1
+
+
+# ============================================================ controller
+class Atcbaic:
+    """ATCBAIC scripted controller, batched over environments and agents.
+
+    Parameters
+    ----------
+    ctx : ControlContext
+        What the controller may know (never the true plant).
+    params : AtcbaicParams, optional
+        Design parameters; defaults of method-spec 4.5.
+    name : str, optional
+        Registry name (variants share this class).
+
+    Raises
+    ------
+    ValueError
+        If the controller period is too slow for the design (method-spec 6:
+        :math:`dt \\le \\iota/5` and :math:`dt\\,\\omega_o \\le 0.05`), a lag is not a
+        whole number of periods, or ``neighbour="broadcast"`` without a 2-entry
+        message channel.
+
+    Examples
+    --------
+    >>> from masenv.scenarios import get
+    >>> from dataclasses import replace
+    >>> scn = get("default")
+    >>> scn = scn.replace(sim=replace(scn.sim, substeps=1))
+    >>> ctrl = Atcbaic(ControlContext.from_scenario(scn))
+    >>> ctrl.reset(2)
+    >>> import numpy as np
+    >>> ctrl.act(np.zeros((2, 5, ctrl.ctx.layout.size), np.float32)).shape
+    (2, 5, 1)
+    """
+
+    #: Rule of method-spec 6: dt <= iota / DT_IOTA_RATIO.
+    DT_IOTA_RATIO: ClassVar[float] = 5.0
+    #: Rule of method-spec 6: dt * omega_o <= DT_OBSERVER_MAX.
+    DT_OBSERVER_MAX: ClassVar[float] = 0.05
+
+    def __init__(
+        self,
+        ctx: ControlContext,
+        params: AtcbaicParams | None = None,
+        name: str = "atcbaic",
+    ) -> None:
+        self.ctx = ctx
+        self.params = AtcbaicParams() if params is None else params
+        self.name = name
+        prm = self.params
+        dt = ctx.dt
+        if dt > prm.iota / self.DT_IOTA_RATIO * (1 + _LAG_TOL):
+            raise ValueError(
+                f"ATCBAIC: controller period ctx.dt = {dt} s > iota/5 = "
+                f"{prm.iota / self.DT_IOTA_RATIO} s (method-spec 6); run it at its "
+                "design rate, e.g. a scenario with sim.substeps = 1"
+            )
+        if dt * prm.observer_bandwidth > self.DT_OBSERVER_MAX * (1 + _LAG_TOL):
+            raise ValueError(
+                f"ATCBAIC: ctx.dt * observer_bandwidth = {dt * prm.observer_bandwidth}"
+                f" > {self.DT_OBSERVER_MAX} (method-spec 6)"
+            )
+        if prm.consensus_signal == "estimate" and ctx.message_dim < 1:
+            raise ValueError(
+                "AtcbaicParams.consensus_signal: 'estimate' needs ctx.message_dim >= 1"
+            )
+        if prm.neighbour == "broadcast" and ctx.message_dim < 2:
+            raise ValueError(
+                "AtcbaicParams.neighbour: 'broadcast' needs ctx.message_dim >= 2 "
+                f"(y_hat and its rate), got {ctx.message_dim}"
+            )
+        lay = ctx.layout
+        n_pad = ctx.max_order
+        M = prm.rbf_nodes
+        lag_ticks = [_ticks("regressor_lags", v, dt) for v in prm.regressor_lags]
+        with_lag = bool(lag_ticks)
+        if not with_lag:
+            lag_ticks = [0]
+        n_banks = len(lag_ticks)
+        lag_L = _ticks("neighbour_lag", prm.neighbour_lag, dt)
+        if lag_L < 1:
+            raise ValueError("AtcbaicParams.neighbour_lag: must be >= one period")
+        deg = lay.max_in_degree
+        n_grid = len(prm.grid_y) * len(prm.grid_v)
+        lh = max(lag_ticks) + 1
+        lhl = lag_L + 1 if prm.neighbour == "nn" else 1
+        nb_nodes = M * n_banks
+
+        self.state_layout = BlockLayout(
+            _STATE_BLOCKS,
+            (
+                n_pad,  # x_hat
+                n_pad,  # varsigma
+                n_pad,  # q
+                1,  # q_hat
+                n_pad * nb_nodes,  # theta_hat
+                deg * n_grid,  # theta_L
+                n_pad * nb_nodes,  # psi
+                deg * n_grid,  # psi_L
+                (1 + n_banks) * n_pad,  # z: current row, one lagged row per bank
+                n_pad * lh,  # hist
+                deg * lhl,  # hist_L
+                n_pad,  # nu
+                n_pad,  # eta
+                n_pad,  # alpha
+                n_pad,  # nn
+                len(_SIGNALS),  # signals
+                INV_STATE_SIZE,  # inverse
+            ),
+        )
+        self.param_layout = BlockLayout(
+            _PARAM_BLOCKS,
+            (
+                len(_GENERAL),
+                n_pad,
+                n_pad,
+                n_pad,
+                n_pad,
+                n_pad,
+                M,
+                len(prm.grid_y),
+                len(prm.grid_v),
+                INV_PARAM_SIZE,
+            ),
+        )
+        stab = self.state_layout.table().reshape(-1)
+        ptab = self.param_layout.table().reshape(-1)
+        cfg = np.zeros(C_HEADER + stab.size + ptab.size + n_banks, dtype=np.int64)
+        cfg[C_NMAX] = n_pad
+        cfg[C_M] = M
+        cfg[C_NBANKS] = n_banks
+        cfg[C_WITHLAG] = int(with_lag)
+        cfg[C_LH] = lh
+        cfg[C_LHL] = lhl
+        cfg[C_LAGL] = lag_L
+        cfg[C_DEG] = deg
+        cfg[C_G] = n_grid
+        cfg[C_MODE] = NEIGHBOUR_MODES.index(prm.neighbour)
+        cfg[C_YHATK] = int(self.uses_neighbour_estimates)
+        cfg[C_COMP] = int(prm.compensation)
+        cfg[C_LK] = int(prm.lk_damping)
+        cfg[C_OBSINIT] = OBSERVER_INITS.index(prm.observer_init)
+        cfg[C_OY] = lay.Y
+        cfg[C_OLW] = lay.LEADER_WEIGHT
+        cfg[C_OYR] = lay.Y_REF
+        cfg[C_OYDR] = lay.YD_REF
+        cfg[C_ONB] = lay.NEIGHBOURS
+        cfg[C_OSTRIDE] = lay.neighbour_stride
+        cfg[C_MD] = ctx.message_dim
+        cfg[C_STAB] = C_HEADER
+        cfg[C_PTAB] = C_HEADER + stab.size
+        cfg[C_LAGS] = C_HEADER + stab.size + ptab.size
+        cfg[C_HEADER : C_HEADER + stab.size] = stab
+        cfg[C_HEADER + stab.size : C_HEADER + stab.size + ptab.size] = ptab
+        cfg[cfg[C_LAGS] : cfg[C_LAGS] + n_banks] = lag_ticks
+        self.cfg: IntArray = cfg
+
+        self.q0 = np.array([1.0 / nom.gain for nom in ctx.nominal])
+        par = np.zeros((ctx.num_agents, self.param_layout.size))
+        pl = self.param_layout
+        kappa_coef = prm.lk_rho_bar**2 / (2.0 * prm.lk_eps * (1.0 - prm.lk_tau_dot_max))
+        for j, nom in enumerate(ctx.nominal):
+            row = par[j]
+            g = row[pl.slice("general")]
+            g[G_ORDER] = nom.order
+            q0 = self.q0[j]
+            g[G_Q0] = q0
+            if prm.q_hat_safeguards:
+                g[G_QMIN], g[G_QMAX], g[G_QLEAK] = (
+                    prm.q_hat_lower * q0,
+                    prm.q_hat_upper * q0,
+                    q0,
+                )
+            else:  # (T1.16) as printed: leakage to 0, no projection
+                g[G_QMIN], g[G_QMAX], g[G_QLEAK] = -np.inf, np.inf, 0.0
+            g[G_LRL], g[G_SIGL] = prm.lr_L, prm.sigma_L
+            g[G_LRRHO], g[G_SIGRHO] = prm.lr_rho, prm.sigma_rho
+            g[G_KCOEF], g[G_KMAX] = kappa_coef, prm.lk_kappa_max
+            g[G_INVW2] = 1.0 / prm.rbf_width**2
+            g[G_INVWY2] = 1.0 / prm.grid_width_y**2
+            g[G_INVWV2] = 1.0 / prm.grid_width_v**2
+            g[G_TAUL] = lag_L * dt
+            g[G_DT], g[G_UMAX], g[G_MSCALE] = dt, ctx.u_max, ctx.message_scale
+            row[pl.slice("c")] = prm.c
+            kk = np.zeros(n_pad)
+            kk[: nom.order] = prm.observer_gains(nom.order)
+            row[pl.slice("k")] = kk
+            row[pl.slice("iota")] = prm.iota
+            row[pl.slice("lr")] = prm.lr
+            row[pl.slice("sigma")] = prm.sigma
+            row[pl.slice("centres")] = diagonal_centres(M, prm.rbf_span)
+            row[pl.slice("grid_y")] = prm.grid_y
+            row[pl.slice("grid_v")] = prm.grid_v
+            row[pl.slice("inverse")] = inverse_params(
+                nom.actuator,
+                enabled=prm.backlash_compensation,
+                eps_inv=prm.eps_inv,
+                eps_p_factor=prm.pi_eps_factor,
+            )
+        self.par: FloatArray = par
+        self._initial = np.zeros((ctx.num_agents, self.state_layout.size))
+        sl = self.state_layout
+        for j in range(ctx.num_agents):
+            self._initial[j, sl.slice("q_hat")] = self.q0[j]  # q_hat(0) = q0 (3.4)
+            inverse_reset(
+                self._initial[j, sl.slice("inverse")], par[j, pl.slice("inverse")]
+            )
+        self.state: FloatArray = np.zeros((0, ctx.num_agents, sl.size))
+        self.ticks: IntArray = np.zeros(0, dtype=np.int64)
+
+    @property
+    def uses_neighbour_estimates(self) -> bool:
+        """Whether (T1.1) uses the neighbours' transmitted :math:`\\hat y_k`."""
+        sig = self.params.consensus_signal
+        return sig == "estimate" or (sig == "auto" and self.ctx.message_dim >= 1)
+
+    # ---------------------------------------------------------------- protocol
+    def reset(self, num_envs: int) -> None:
+        """Allocate and initialise the state of ``num_envs`` environments."""
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        self.state = np.repeat(self._initial[None], num_envs, axis=0)
+        self.ticks = np.zeros(num_envs, dtype=np.int64)
+
+    def reset_envs(self, envs: npt.ArrayLike) -> None:
+        """Re-initialise the state of the environments with indices ``envs``."""
+        idx = np.asarray(envs, dtype=np.int64)
+        self.state[idx] = self._initial
+        self.ticks[idx] = 0
+
+    def act(self, obs: npt.NDArray[np.floating]) -> FloatArray:
+        """Actions (B, N, 1 + message_dim) in [-1, 1] for observations (B, N, obs)."""
+        out = np.empty((self.state.shape[0], self.state.shape[1], self.ctx.action_dim))
+        atcbaic_step(obs, out, self.state, self.ticks, self.par, self.cfg)
+        return out
+
+    # ------------------------------------------------------------- diagnostics
+    def view(self, name: str) -> FloatArray:
+        """View (B, N, size) of state block ``name`` (e.g. ``"q_hat"``, ``"x_hat"``).
+
+        ``"signals"`` holds the scalars u_rho, u_d, u, y_tilde, H, F_L, yd_hat,
+        kappa_1 of the last tick (see :meth:`signal`).
+        """
+        return self.state[:, :, self.state_layout.slice(name)]
+
+    def signal(self, name: str) -> FloatArray:
+        """Scalar signal (B, N) of the last tick: one of ``SIGNALS``."""
+        return self.view("signals")[:, :, _SIGNALS.index(name)]
+
+    SIGNALS: ClassVar[tuple[str, ...]] = _SIGNALS
+
+
+def _ticks(field: str, seconds: float, dt: float) -> int:
+    """Whole number of controller periods in ``seconds`` (ValueError otherwise)."""
+    steps = seconds / dt
+    n = round(steps)
+    if abs(steps - n) > _LAG_TOL * max(1.0, steps):
+        raise ValueError(
+            f"AtcbaicParams.{field}: {seconds} s is not a whole number of controller "
+            f"periods ({dt} s)"
+        )
+    return n

@@ -1,0 +1,230 @@
+r"""What a controller may know, the controller interface, and packed-state helpers.
+
+A controller is built from a :class:`ControlContext` only: the designer's identified
+knowledge of each follower (:class:`masenv.config.NominalAgent`), the observation
+layout, its sampling period and the action scaling. It never receives a
+:class:`masenv.config.Scenario` or an :class:`masenv.config.AgentConfig`, so it
+cannot read the true plant (delays, gains, backlash, drift). That is what makes the
+comparison between the adaptive controllers, the baselines and learned policies
+fair (style guide rule 32).
+
+The compiled kernels take few, packed arguments: numba's dispatcher costs about
+85 ns per array argument on the dev machine, a noticeable share of a 5 us control
+tick. :class:`BlockLayout` names the blocks of such a packed float64 vector, so
+kernels address ``x_hat``, ``theta_hat``, ... by block id instead of bare offsets.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+from masenv.config import NominalAgent, Scenario
+from masenv.obs import ObsLayout
+from masenv.types import FloatArray, IntArray
+
+__all__ = [
+    "BlockLayout",
+    "ControlContext",
+    "Controller",
+    "block",
+    "check_finite",
+    "check_nonneg",
+    "check_positive",
+]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class ControlContext:
+    """Everything a controller may know about the system it controls.
+
+    Build it with :meth:`from_scenario`, which copies only the fields below and never
+    the true plant (:class:`masenv.config.AgentConfig`).
+
+    Parameters
+    ----------
+    nominal : tuple of NominalAgent
+        Designer's knowledge of each follower j: kind, order n_j, identified channel
+        gain :math:`\\hat b_j` (b_{j,0} times the actuator slope) and identified
+        actuator parameters.
+    layout : ObsLayout
+        Index map of the per-agent observation vector.
+    dt : float
+        Controller period (s): the environment step ``scenario.sim.env_dt``.
+    u_max : float
+        Command saturation; ``action[..., 0] = u / u_max``.
+    message_dim : int
+        Length of the message each agent broadcasts with its action.
+    message_scale : float
+        ``action[..., 1:] = message / message_scale``.
+    """
+
+    nominal: tuple[NominalAgent, ...]
+    layout: ObsLayout
+    dt: float
+    u_max: float
+    message_dim: int
+    message_scale: float
+
+    def __post_init__(self) -> None:
+        o = "ControlContext"
+        object.__setattr__(self, "nominal", tuple(self.nominal))
+        if not self.nominal:
+            raise ValueError(f"{o}.nominal: needs at least one follower")
+        for nom in self.nominal:
+            if not isinstance(nom, NominalAgent):
+                raise TypeError(f"{o}.nominal: expected NominalAgent, got {type(nom)}")
+        if not isinstance(self.layout, ObsLayout):
+            raise TypeError(f"{o}.layout: expected ObsLayout")
+        check_positive(o, "dt", self.dt)
+        check_positive(o, "u_max", self.u_max)
+        check_positive(o, "message_scale", self.message_scale)
+        if not isinstance(self.message_dim, int) or self.message_dim < 0:
+            raise ValueError(f"{o}.message_dim: must be an int >= 0")
+        if self.message_dim != self.layout.message_dim:
+            raise ValueError(
+                f"{o}.message_dim: {self.message_dim} != layout.message_dim "
+                f"{self.layout.message_dim}"
+            )
+
+    @classmethod
+    def from_scenario(cls, scenario: Scenario) -> ControlContext:
+        """Copy the designer-visible fields of ``scenario`` (never its plant)."""
+        return cls(
+            nominal=scenario.nominal,
+            layout=ObsLayout.for_scenario(scenario),
+            dt=scenario.sim.env_dt,
+            u_max=scenario.sim.u_max,
+            message_dim=scenario.comm.message_dim,
+            message_scale=scenario.comm.message_scale,
+        )
+
+    @property
+    def num_agents(self) -> int:
+        """Number of followers N."""
+        return len(self.nominal)
+
+    @property
+    def orders(self) -> tuple[int, ...]:
+        """Order n_j of every follower."""
+        return tuple(nom.order for nom in self.nominal)
+
+    @property
+    def max_order(self) -> int:
+        """Largest order: the padded state dimension of the controllers."""
+        return max(self.orders)
+
+    @property
+    def action_dim(self) -> int:
+        """Action length per agent: command plus message."""
+        return 1 + self.message_dim
+
+
+@runtime_checkable
+class Controller(Protocol):
+    """A batched scripted policy on the environment's observations.
+
+    ``act`` maps observations of shape (B, N, obs_dim) to actions of shape
+    (B, N, 1 + message_dim) in [-1, 1]: the command :math:`u_j / u_{max}` (clipped)
+    followed by the message divided by ``message_scale`` (clipped). ``act`` must be
+    called once per controller period ``ctx.dt``, for all envs in lockstep.
+    """
+
+    name: str
+
+    def reset(self, num_envs: int) -> None:
+        """Reset every internal state for a batch of ``num_envs`` environments."""
+        ...
+
+    def act(self, obs: npt.NDArray[np.floating]) -> FloatArray:
+        """Compute the actions of every agent of every env for one tick."""
+        ...
+
+
+# --------------------------------------------------------------- packed state
+@dataclass(frozen=True, slots=True)
+class BlockLayout:
+    """Named contiguous blocks of a packed float64 vector.
+
+    Parameters
+    ----------
+    names : tuple of str
+        Block names, in order; the kernels refer to block ``names[i]`` by the integer
+        id ``i``.
+    sizes : tuple of int
+        Length of every block (>= 0).
+
+    Examples
+    --------
+    >>> lay = BlockLayout(("x_hat", "q_hat"), (3, 1))
+    >>> lay.size, lay.slice("q_hat")
+    (4, slice(3, 4, None))
+    >>> lay.table().tolist()
+    [[0, 3], [3, 4]]
+    """
+
+    names: tuple[str, ...]
+    sizes: tuple[int, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.names) != len(self.sizes):
+            raise ValueError("BlockLayout.sizes: one size per name")
+        if len(set(self.names)) != len(self.names):
+            raise ValueError("BlockLayout.names: names must be unique")
+        if any(s < 0 for s in self.sizes):
+            raise ValueError("BlockLayout.sizes: sizes must be >= 0")
+
+    @property
+    def size(self) -> int:
+        """Total length of the packed vector."""
+        return int(sum(self.sizes))
+
+    def table(self) -> IntArray:
+        """``(n_blocks, 2)`` int64 table of [start, stop) offsets."""
+        stops = np.cumsum(np.asarray(self.sizes, dtype=np.int64))
+        starts = stops - np.asarray(self.sizes, dtype=np.int64)
+        return np.stack([starts, stops], axis=1).astype(np.int64)
+
+    def slice(self, name: str) -> slice:
+        """Slice of block ``name`` in the packed vector."""
+        i = self.names.index(name)
+        start = int(sum(self.sizes[:i]))
+        return slice(start, start + self.sizes[i])
+
+
+@njit(cache=True, inline="always")
+def block(vec: FloatArray, cfg: IntArray, base: int, blk: int) -> FloatArray:
+    """View of block ``blk`` of a packed vector.
+
+    ``cfg[base:]`` holds the flattened :meth:`BlockLayout.table` of the vector:
+    block ``blk`` spans ``vec[cfg[base + 2 blk] : cfg[base + 2 blk + 1]]``.
+    """
+    return vec[cfg[base + 2 * blk] : cfg[base + 2 * blk + 1]]
+
+
+# ---------------------------------------------------------------- validation
+def check_finite(owner: str, name: str, value: float) -> None:
+    """Raise ValueError naming ``owner.name`` unless ``value`` is a finite number."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"{owner}.{name}: expected a number, got {value!r}")
+    if not math.isfinite(value):
+        raise ValueError(f"{owner}.{name}: must be finite, got {value!r}")
+
+
+def check_positive(owner: str, name: str, value: float) -> None:
+    """Raise ValueError naming ``owner.name`` unless ``value`` > 0."""
+    check_finite(owner, name, value)
+    if value <= 0:
+        raise ValueError(f"{owner}.{name}: must be > 0, got {value!r}")
+
+
+def check_nonneg(owner: str, name: str, value: float) -> None:
+    """Raise ValueError naming ``owner.name`` unless ``value`` >= 0."""
+    check_finite(owner, name, value)
+    if value < 0:
+        raise ValueError(f"{owner}.{name}: must be >= 0, got {value!r}")

@@ -1,0 +1,250 @@
+r"""Linear consensus PID on measured outputs, baseline (d) of method-spec 5.1.
+
+.. math::
+
+    e_j = -\Bigl[\sum_k a_{jk}(y_j - y_k) + \mathcal{B}_j (y_j - y_r)\Bigr], \qquad
+    u_{j,d} = K_p e_j + K_i \int e_j\,dt + K_d \dot e_j^{f},
+
+with the dirty derivative :math:`\dot e^f = (e - e_f)/T_f`,
+:math:`T_f \dot e_f = e - e_f`, followed by the same approximate inverse and
+saturation as ATCBAIC (:func:`controllers.compensator.compensate`). It uses only
+measured outputs: no observer, no adaptation, no leader derivative.
+
+Symbol table:
+
+=============  ================================  ==========  =======================
+code           symbol                            shape       source
+=============  ================================  ==========  =======================
+``e``          e_j (consensus error)             (B, N)      spec 5.1 d
+``integral``   \int e_j dt                       (B, N)      spec 5.1 d
+``e_f``        e_f (derivative filter state)     (B, N)      dirty derivative, T_f
+``u_d``        u_{j,d}                           (B, N)      desired actuator output
+``u``          u_j = sat(B^-1[u_d])              (B, N)      spec 3.3
+=============  ================================  ==========  =======================
+
+References
+----------
+.. [1] H. Li, X. Y. Zhang, Z. Li et al., "Adaptive consensus control of heterogeneous
+   multi-agent time-delay systems with motor backlash compensator and its
+   application", Sci. China Inf. Sci. 69(4):149202, 2026.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+from controllers.base import (
+    BlockLayout,
+    ControlContext,
+    block,
+    check_nonneg,
+    check_positive,
+)
+from controllers.compensator import (
+    INV_PARAM_SIZE,
+    INV_STATE_SIZE,
+    compensate,
+    inverse_params,
+    inverse_reset,
+)
+from masenv.config import MAX_ORDER
+from masenv.types import FloatArray, IntArray
+
+__all__ = ["Pid", "PidParams"]
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class PidParams:
+    """Gains of the consensus PID, per agent order (index = order - 1).
+
+    Parameters
+    ----------
+    kp, ki, kd : tuple of float, length 4
+        Gains for orders 1..4. Orders 2 and 3 are method-spec 5.1 d: (8, 2, 4)
+        and (4, 0.5, 3). Orders 1 and 4 are not in the spec [R]: (8, 2, 0) (a PI
+        loop of the same bandwidth as order 2) and the order-3 gains halved,
+        (2, 0.25, 1.5); neither is tuned.
+    t_f : float
+        Dirty-derivative time constant :math:`T_f` (spec 5.1 d: 0.05 s).
+    backlash_compensation : bool
+        Use the identified inverse (spec 5.1 d "with the same approximate
+        inverse"); False is the "PID, no inverse" row of spec 7.
+    eps_inv, pi_eps_factor : float
+        Compensator constants, as in :class:`controllers.atcbaic.AtcbaicParams`.
+    """
+
+    kp: tuple[float, ...] = (8.0, 8.0, 4.0, 2.0)
+    ki: tuple[float, ...] = (2.0, 2.0, 0.5, 0.25)
+    kd: tuple[float, ...] = (0.0, 4.0, 3.0, 1.5)
+    t_f: float = 0.05
+    backlash_compensation: bool = True
+    eps_inv: float = 1e-4
+    pi_eps_factor: float = 0.05
+
+    def __post_init__(self) -> None:
+        o = "PidParams"
+        for name in ("kp", "ki", "kd"):
+            vals = tuple(float(v) for v in getattr(self, name))
+            object.__setattr__(self, name, vals)
+            if len(vals) != MAX_ORDER:
+                raise ValueError(f"{o}.{name}: needs one gain per order 1..{MAX_ORDER}")
+            for v in vals:
+                check_nonneg(o, name, v)
+        check_positive(o, "t_f", self.t_f)
+        check_positive(o, "eps_inv", self.eps_inv)
+        check_positive(o, "pi_eps_factor", self.pi_eps_factor)
+
+
+_STATE_BLOCKS = ("signals", "inverse")
+S_BLK, INV_BLK = 0, 1
+_SIGNALS = ("e", "integral", "e_f", "u_d", "u")
+S_E, S_INT, S_EF, S_UD, S_U = range(len(_SIGNALS))
+_PARAMS = ("kp", "ki", "kd", "t_f", "filter_gain", "dt", "u_max")
+P_KP, P_KI, P_KD, P_TF, P_LAMBDA, P_DT, P_UMAX = range(len(_PARAMS))
+P_INV = len(_PARAMS)
+# cfg: obs indices, then the state block table
+C_OY, C_OLW, C_OYR, C_ONB, C_OSTRIDE, C_DEG, C_STAB = range(7)
+
+
+@njit(cache=True)
+def consensus_output_error(
+    H: float, sum_a_y: float, B_pin: float, y: float, y_r: float
+) -> float:
+    r"""Consensus error on measured outputs, method-spec 5.1 d.
+
+    .. math::
+
+        e_j = -\Bigl[\sum_k a_{jk}(y_j - y_k) + \mathcal{B}_j(y_j - y_r)\Bigr]
+    """
+    return -(H * y - sum_a_y - B_pin * y_r)
+
+
+@njit(cache=True)
+def pid_law(
+    e: float, integral: float, e_f: float, kp: float, ki: float, kd: float, t_f: float
+) -> float:
+    r"""PID with dirty derivative: :math:`K_p e + K_i\int e + K_d (e - e_f)/T_f`."""
+    return kp * e + ki * integral + kd * (e - e_f) / t_f
+
+
+@njit(cache=True)
+def pid_step(
+    obs: npt.NDArray[np.floating],
+    out: FloatArray,
+    state: FloatArray,
+    ticks: IntArray,
+    par: FloatArray,
+    cfg: IntArray,
+) -> None:
+    """One tick of the consensus PID for every agent of every env."""
+    sb = cfg[C_STAB]
+    for b in range(obs.shape[0]):
+        first = ticks[b] == 0
+        for j in range(obs.shape[1]):
+            o = obs[b, j]
+            p = par[j]
+            sig = block(state[b, j], cfg, sb, S_BLK)
+            inv_st = block(state[b, j], cfg, sb, INV_BLK)
+            y = float(o[cfg[C_OY]])
+            B_pin = float(o[cfg[C_OLW]])
+            H = B_pin
+            sum_a_y = 0.0
+            for s in range(cfg[C_DEG]):
+                base = cfg[C_ONB] + s * cfg[C_OSTRIDE]
+                a = float(o[base])
+                if a > 0.0:
+                    H += a
+                    sum_a_y += a * float(o[base + 1])
+            e = consensus_output_error(H, sum_a_y, B_pin, y, float(o[cfg[C_OYR]]))
+            if first:
+                sig[S_EF] = e  # no derivative kick at t = 0
+            u_d = pid_law(e, sig[S_INT], sig[S_EF], p[P_KP], p[P_KI], p[P_KD], p[P_TF])
+            u = compensate(u_d, p[P_UMAX], p[P_INV:], inv_st)
+            out[b, j, :] = 0.0
+            out[b, j, 0] = u / p[P_UMAX]
+            sig[S_E], sig[S_UD], sig[S_U] = e, u_d, u
+            sig[S_INT] += p[P_DT] * e
+            sig[S_EF] += p[P_LAMBDA] * (e - sig[S_EF])  # exact ZOH filter step
+        ticks[b] += 1
+
+
+class Pid:
+    """Consensus PID baseline (method-spec 5.1 d), batched over envs and agents.
+
+    Parameters
+    ----------
+    ctx : ControlContext
+        What the controller may know.
+    params : PidParams, optional
+        Gains; defaults of method-spec 5.1 d.
+    name : str, optional
+        Registry name.
+    """
+
+    def __init__(
+        self, ctx: ControlContext, params: PidParams | None = None, name: str = "pid"
+    ) -> None:
+        self.ctx = ctx
+        self.params = PidParams() if params is None else params
+        self.name = name
+        prm = self.params
+        lay = ctx.layout
+        self.state_layout = BlockLayout(_STATE_BLOCKS, (len(_SIGNALS), INV_STATE_SIZE))
+        stab = self.state_layout.table().reshape(-1)
+        cfg = np.zeros(C_STAB + 1 + stab.size, dtype=np.int64)
+        cfg[C_OY], cfg[C_OLW], cfg[C_OYR] = lay.Y, lay.LEADER_WEIGHT, lay.Y_REF
+        cfg[C_ONB], cfg[C_OSTRIDE] = lay.NEIGHBOURS, lay.neighbour_stride
+        cfg[C_DEG] = lay.max_in_degree
+        cfg[C_STAB] = C_STAB + 1  # the state block table follows the header
+        cfg[C_STAB + 1 :] = stab
+        self.cfg: IntArray = cfg
+        par = np.zeros((ctx.num_agents, P_INV + INV_PARAM_SIZE))
+        for j, nom in enumerate(ctx.nominal):
+            i = nom.order - 1
+            par[j, P_KP], par[j, P_KI], par[j, P_KD] = prm.kp[i], prm.ki[i], prm.kd[i]
+            par[j, P_TF] = prm.t_f
+            par[j, P_LAMBDA] = -math.expm1(-ctx.dt / prm.t_f)  # 1 - exp(-dt / T_f)
+            par[j, P_DT], par[j, P_UMAX] = ctx.dt, ctx.u_max
+            par[j, P_INV:] = inverse_params(
+                nom.actuator,
+                enabled=prm.backlash_compensation,
+                eps_inv=prm.eps_inv,
+                eps_p_factor=prm.pi_eps_factor,
+            )
+        self.par: FloatArray = par
+        sl = self.state_layout
+        self._initial = np.zeros((ctx.num_agents, sl.size))
+        for j in range(ctx.num_agents):
+            inverse_reset(self._initial[j, sl.slice("inverse")], par[j, P_INV:])
+        self.state: FloatArray = np.zeros((0, ctx.num_agents, sl.size))
+        self.ticks: IntArray = np.zeros(0, dtype=np.int64)
+
+    def reset(self, num_envs: int) -> None:
+        """Allocate and initialise the state of ``num_envs`` environments."""
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        self.state = np.repeat(self._initial[None], num_envs, axis=0)
+        self.ticks = np.zeros(num_envs, dtype=np.int64)
+
+    def reset_envs(self, envs: npt.ArrayLike) -> None:
+        """Re-initialise the state of the environments with indices ``envs``."""
+        idx = np.asarray(envs, dtype=np.int64)
+        self.state[idx] = self._initial
+        self.ticks[idx] = 0
+
+    def act(self, obs: npt.NDArray[np.floating]) -> FloatArray:
+        """Actions (B, N, 1 + message_dim) in [-1, 1] for observations (B, N, obs)."""
+        out = np.empty((self.state.shape[0], self.state.shape[1], self.ctx.action_dim))
+        pid_step(obs, out, self.state, self.ticks, self.par, self.cfg)
+        return out
+
+    def signal(self, name: str) -> FloatArray:
+        """Signal (B, N) of the last tick: e, integral, e_f, u_d or u."""
+        return self.state[:, :, self.state_layout.slice("signals")][
+            :, :, _SIGNALS.index(name)
+        ]

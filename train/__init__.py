@@ -1,0 +1,1 @@
+"""Training and benchmark entry points."""
