@@ -435,7 +435,7 @@ MODE_NN, MODE_BROADCAST = 0, 1
 
 
 # ============================================================== equations
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def consensus_error(
     H: float, sum_a_yhat: float, B_pin: float, y_hat: float, y_r: float
 ) -> float:
@@ -452,7 +452,7 @@ def consensus_error(
     return H * y_hat - sum_a_yhat - B_pin * y_r
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def virtual_control_1(
     H: float,
     B_pin: float,
@@ -480,7 +480,7 @@ def virtual_control_1(
     return inv_H * (B_pin * yd_r - F_L - c1 * nu1) - nn1 - k1 * y_tilde
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def virtual_control_i(
     c_i: float,
     nu_i: float,
@@ -503,7 +503,7 @@ def virtual_control_i(
     return -c_i * nu_i - nn_i - k_i * y_tilde + varsigma_dot_i - nu_prev
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def command_filter_rate(alpha: float, varsigma: float, iota: float) -> float:
     r"""First-order command filter, Eq. (T1.5).
 
@@ -516,7 +516,7 @@ def command_filter_rate(alpha: float, varsigma: float, iota: float) -> float:
     return (alpha - varsigma) / iota
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def compensation_rate(
     c_i: float,
     q_i: float,
@@ -540,7 +540,7 @@ def compensation_rate(
     return -c_i * q_i + q_next - Q_prev + (varsigma_next - alpha_i)
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def observer_rate(drive: float, nn_i: float, k_i: float, y_tilde: float) -> float:
     r"""NN state observer with output injection (method-spec 4.3).
 
@@ -557,7 +557,7 @@ def observer_rate(drive: float, nn_i: float, k_i: float, y_tilde: float) -> floa
     return drive + nn_i + k_i * y_tilde
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def adapt_weights(
     theta: FloatArray,
     psi: FloatArray,
@@ -580,7 +580,7 @@ def adapt_weights(
         theta[m] += g * (eta * psi[m] - sigma * theta[m])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def inverse_gain_step(
     q_hat: float,
     eta_n: float,
@@ -607,7 +607,7 @@ def inverse_gain_step(
     return min(max(q, q_min), q_max)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def lk_damping_gain(
     order: int, i: int, x_hat: FloatArray, coef: float, kappa_max: float
 ) -> float:
@@ -627,7 +627,7 @@ def lk_damping_gain(
     return min(kappa_max, 0.5 * (order - i + 1) + coef * s)
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True, inline="always", error_model="numpy")
 def ring_fill(ring: FloatArray, value: float) -> None:
     """Constant initial history: every slot of a ring holds ``value``."""
     for s in range(ring.size):
@@ -635,7 +635,7 @@ def ring_fill(ring: FloatArray, value: float) -> None:
 
 
 # ================================================================ kernel
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def atcbaic_agent(
     first: bool,
     tick: int,
@@ -690,10 +690,10 @@ def atcbaic_agent(
     scale = gen[G_MSCALE]
 
     # -- 1. read the observation ------------------------------------------------
-    y = float(o[cfg[C_OY]])
-    B_pin = float(o[cfg[C_OLW]])
-    y_r = float(o[cfg[C_OYR]])
-    yd_r = float(o[cfg[C_OYDR]])
+    y = np.float64(o[cfg[C_OY]])
+    B_pin = np.float64(o[cfg[C_OLW]])
+    y_r = np.float64(o[cfg[C_OYR]])
+    yd_r = np.float64(o[cfg[C_OYDR]])
     if first and cfg[C_OBSINIT] == 1:
         x_hat[0] = y
 
@@ -723,17 +723,17 @@ def atcbaic_agent(
     estimate = cfg[C_YHATK] != 0
     for s in range(cfg[C_DEG]):
         base = cfg[C_ONB] + s * cfg[C_OSTRIDE]
-        a = float(o[base])
+        a = np.float64(o[base])
         if a <= 0.0:
             continue
         H += a
-        y_k = float(o[base + 1])
+        y_k = np.float64(o[base + 1])
         y_hat_k = y_k  # measured output, or the neighbour's y_hat_k if it sends it
         if estimate and o[base + 2] != 0.0:  # an all-zero message: no packet yet
-            y_hat_k = float(o[base + 2]) * scale
+            y_hat_k = np.float64(o[base + 2]) * scale
         sum_a_yhat += a * y_hat_k
         if mode == MODE_BROADCAST:
-            F_L -= a * float(o[base + 3]) * scale  # -sum_k a_jk dy_hat_k/dt (4.4)
+            F_L -= a * np.float64(o[base + 3]) * scale  # -sum_k a_jk dy_hat_k/dt (4.4)
         else:
             ring = hist_L[s * lhl : (s + 1) * lhl]
             if first:
@@ -832,7 +832,7 @@ def atcbaic_agent(
     # neighbour NN (T1.8)
     if mode == MODE_NN and H > 0.0:
         for s in range(cfg[C_DEG]):
-            if float(o[cfg[C_ONB] + s * cfg[C_OSTRIDE]]) > 0.0:
+            if np.float64(o[cfg[C_ONB] + s * cfg[C_OSTRIDE]]) > 0.0:
                 adapt_weights(
                     theta_L[s * n_grid : (s + 1) * n_grid],
                     psi_L[s * n_grid : (s + 1) * n_grid],
@@ -875,7 +875,7 @@ def atcbaic_agent(
         varsigma[i] += dt * command_filter_rate(alpha[i - 1], varsigma[i], iota[i - 1])
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def atcbaic_step(
     obs: npt.NDArray[np.floating],
     out: FloatArray,

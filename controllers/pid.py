@@ -150,17 +150,17 @@ def pid_step(
             p = par[j]
             sig = block(state[b, j], cfg, sb, S_BLK)
             inv_st = block(state[b, j], cfg, sb, INV_BLK)
-            y = float(o[cfg[C_OY]])
-            B_pin = float(o[cfg[C_OLW]])
+            y = np.float64(o[cfg[C_OY]])
+            B_pin = np.float64(o[cfg[C_OLW]])
             H = B_pin
             sum_a_y = 0.0
             for s in range(cfg[C_DEG]):
                 base = cfg[C_ONB] + s * cfg[C_OSTRIDE]
-                a = float(o[base])
+                a = np.float64(o[base])
                 if a > 0.0:
                     H += a
-                    sum_a_y += a * float(o[base + 1])
-            e = consensus_output_error(H, sum_a_y, B_pin, y, float(o[cfg[C_OYR]]))
+                    sum_a_y += a * np.float64(o[base + 1])
+            e = consensus_output_error(H, sum_a_y, B_pin, y, np.float64(o[cfg[C_OYR]]))
             if first:
                 sig[S_EF] = e  # no derivative kick at t = 0
             u_d = pid_law(e, sig[S_INT], sig[S_EF], p[P_KP], p[P_KI], p[P_KD], p[P_TF])

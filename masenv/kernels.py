@@ -162,7 +162,7 @@ _TWO_M53 = 1.0 / 9007199254740992.0
 
 
 # ------------------------------------------------------------------- random numbers
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def uniform01(key: np.uint64, ctr: int) -> float:
     """Counter-based uniform draw in [0, 1) (splitmix64 of key + ctr * golden)."""
     z = key + np.uint64(ctr) * _GOLDEN
@@ -172,14 +172,14 @@ def uniform01(key: np.uint64, ctr: int) -> float:
     return float(z >> np.uint64(11)) * _TWO_M53
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _draw(key: np.ndarray, ev: np.ndarray, b: int) -> float:
     c = ev[b, EV_CTR]
     ev[b, EV_CTR] = c + 1
     return uniform01(key[b], c)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _normal(key: np.ndarray, ev: np.ndarray, b: int) -> float:
     u1 = 1.0 - _draw(key, ev, b)
     u2 = _draw(key, ev, b)
@@ -227,7 +227,7 @@ def ring_read(ring: np.ndarray, b: int, tick: int, lag: float, j: int, i: int) -
     return (1.0 - frac) * v0 + frac * ring[b, s1, j, i]
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def _actuator(
     ap: np.ndarray,
     ai: np.ndarray,
@@ -343,7 +343,7 @@ def _disturbance(
 
 
 # ------------------------------------------------------------------------- substep
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def plant_substep(
     b: int,
     tick: int,
@@ -388,11 +388,21 @@ def plant_substep(
     k3 = scratch[7]
     k4 = scratch[8]
     xs = scratch[9]
+    for j in range(n_agents):  # actuators first: they hold w over the plant step
+        u = min(max(ag[b, j, AG_U], -umax), umax)
+        kind = ai[j, AI_ACT]
+        if kind == ACT_NONE:
+            ag[b, j, AG_W] = u
+        elif kind == ACT_BACKLASH and ap[j, AP_DRIFT] == 0.0:  # hot path, no call
+            ag[b, j, AG_W] = backlash_step(
+                ag[b, j, AG_W], u, ap[j, AP_M], ap[j, AP_BR], ap[j, AP_BL]
+            )
+        else:
+            _actuator(ap, ai, api, ag, piz, b, j, u, t)
     ok = True
     for j in range(n_agents):
         n = ai[j, AI_ORDER]
-        u = min(max(ag[b, j, AG_U], -umax), umax)
-        w = _actuator(ap, ai, api, ag, piz, b, j, u, t)
+        w = ag[b, j, AG_W]
         for i in range(n):
             xd[i] = ring_read(hist, b, tick, dly[b, j, i], j, i)
         t_lo, t_hi, live_lo = ptr[0, j], ptr[0, j + 1], ptr[2, j]
@@ -429,7 +439,7 @@ def plant_substep(
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def measure(
     b: int,
     sp: np.ndarray,
@@ -449,7 +459,7 @@ def measure(
 
 
 # -------------------------------------------------------------------- communication
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def communicate(
     b: int,
     tick: int,
@@ -507,7 +517,7 @@ def communicate(
         edge[b, e, ED_AGE] = edge[b, e, ED_DELAY]
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _deliver_jitter(
     b: int,
     e: int,

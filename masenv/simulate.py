@@ -569,7 +569,10 @@ def save_csv(traj: Trajectory, path: str | Path) -> Path:
 
 
 def plot_trajectory(traj: Trajectory, path: str | Path, dpi: int = 110) -> Path:
-    """Plot outputs vs leader, tracking errors, u and w over time, and w against u.
+    """Plot outputs vs leader, tracking errors, u and w over time, and w(u).
+
+    The w(u) panel shows the second half of the episode (the steady state), where
+    the backlash gap is visible at the scale of the commands.
 
     Uses matplotlib's Agg canvas directly (no pyplot, no window); matplotlib is
     imported here only (the ``plot`` extra).
@@ -597,13 +600,15 @@ def plot_trajectory(traj: Trajectory, path: str | Path, dpi: int = 110) -> Path:
     colours = [f"C{j % 10}" for j in range(len(traj.agents))]
     labels = list(traj.agents)
     (ax_y, ax_e), (ax_u, ax_w) = ax
+    # w(u) over the second half: the steady state, where the backlash loops show
+    late = slice(max(1, traj.t.shape[0] // 2), None)
     ax_y.plot(traj.t, traj.y_ref, color="black", lw=2.0, ls="--", label="leader $y_r$")
     for j, c in enumerate(colours):
         ax_y.plot(traj.t, traj.y[:, j], color=c, lw=1.0, label=labels[j])
         ax_e.plot(traj.t, traj.tracking_error[:, j], color=c, lw=1.0)
         ax_u.plot(traj.t[1:], traj.u[1:, j], color=c, lw=1.0, ls=":")
         ax_u.plot(traj.t, traj.w[:, j], color=c, lw=1.0)
-        ax_w.plot(traj.u[1:, j], traj.w[1:, j], color=c, lw=0.8)
+        ax_w.plot(traj.u[late, j], traj.w[late, j], color=c, lw=0.8)
     ax_y.set(title="outputs vs leader", xlabel="t (s)", ylabel="y")
     ax_e.set(title="tracking error $y_j - y_r$", xlabel="t (s)", ylabel="e")
     ax_e.axhline(0.0, color="grey", lw=0.5)
@@ -612,7 +617,11 @@ def plot_trajectory(traj: Trajectory, path: str | Path, dpi: int = 110) -> Path:
         xlabel="t (s)",
         ylabel="u, w",
     )
-    ax_w.set(title="actuator characteristic w(u)", xlabel="u", ylabel="w")
+    ax_w.set(
+        title="actuator characteristic w(u), second half",
+        xlabel="u",
+        ylabel="w",
+    )
     if len(labels) <= 10:
         ax_y.legend(fontsize="small", loc="upper right")
     state = "diverged" if traj.diverged else f"{traj.num_steps} steps"

@@ -13,7 +13,10 @@ env step, state delays and backlash on) in one process, with the hygiene of
   median with the spread ``(max - min) / median``; ratios between cases are taken
   per round (same machine state) and their median is reported;
 * every round also times the Python calibration loop ``sum(range(100000))``, so
-  numbers from other machines (and load changes during the run) can be compared.
+  numbers from other machines (and load changes during the run) can be compared;
+* episodes end at the scenario's horizon (2000 env steps by default) and are reset
+  inside the timed loop, for our envs and for mpe2 (``max_cycles`` = the same
+  2000), as a training loop would.
 
 Default cases (``CASES``; :func:`register_case` adds more, e.g. closed-loop
 controller cases or PPO, which then appear in the table and JSON):

@@ -14,6 +14,8 @@ from masenv.render import close_renderer, render_frame
 matplotlib = pytest.importorskip("matplotlib")
 
 STEPS = 5
+#: pettingzoo.test imports a deprecated module shim on first use
+OLD_API_WARNING = "ignore:The old environment creation API:DeprecationWarning"
 
 
 @pytest.fixture(autouse=True)
@@ -105,7 +107,7 @@ def test_large_graph_renders() -> None:
     env.close()
 
 
-@pytest.mark.filterwarnings("ignore:The old environment creation API:DeprecationWarning")
+@pytest.mark.filterwarnings(OLD_API_WARNING)
 def test_pettingzoo_render_test() -> None:
     """PettingZoo's render_test on the AEC env.
 

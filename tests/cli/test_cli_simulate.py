@@ -75,9 +75,7 @@ def test_npz_shapes_are_consistent(zero_run: Path) -> None:
         np.testing.assert_allclose(np.diff(d["t"]), scn.sim.env_dt, rtol=1e-9)
         # y is the first state; y_ref is the leader on the same grid
         np.testing.assert_array_equal(d["y"], d["x"][:, :, 0])
-        np.testing.assert_array_equal(
-            d["y_ref"], reference(scn.leader, d["t"])[0]
-        )
+        np.testing.assert_array_equal(d["y_ref"], reference(scn.leader, d["t"])[0])
         assert d["orders"].tolist() == [a.order for a in scn.agents]
         loaded = scenario_from_json(str(d["scenario"]))
         assert loaded.sim.horizon == HORIZON
@@ -196,5 +194,22 @@ def test_policy_returning_nan_is_rejected() -> None:
         def act(self, obs: np.ndarray) -> np.ndarray:
             return np.full((obs.shape[0], obs.shape[1], 1), np.nan)
 
-    with pytest.raises(ValueError, match="policy 'bad'.*NaN"):
+    with pytest.raises(ValueError, match=r"policy 'bad'.*NaN"):
         simulate("default", Bad(), horizon=HORIZON)
+
+
+def test_controller_policy_from_the_registry_runs_at_the_plant_rate() -> None:
+    from masenv.simulate import controller_names, policy_names
+
+    names = controller_names()
+    if "pid" not in names:
+        pytest.skip("controllers registry has no 'pid' controller")
+    assert set(names) <= set(policy_names())
+    traj = simulate("default", "pid", 0, horizon=0.1)
+    scn = scenarios.get("default")
+    assert traj.dt == scn.sim.dt  # substeps = 1: one 2 ms plant step per action
+    assert traj.num_steps == round(0.1 / scn.sim.dt)
+    assert traj.policy == "pid"
+    assert np.isfinite(traj.actions).all()
+    assert np.abs(traj.actions).max() <= 1.0
+    assert traj.u[1:].any()

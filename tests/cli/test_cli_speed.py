@@ -1,0 +1,107 @@
+"""``masenv speed`` with a tiny budget (a smoke test of the harness, not a timing)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from masenv import speed
+from masenv.cli import main
+
+#: pettingzoo.test imports a deprecated module shim on first use
+OLD_API_WARNING = "ignore:The old environment creation API:DeprecationWarning"
+DEFAULT_CASES = ("parallel_env", "mpe2", "batched", "floor")
+TINY = ["--repeats", "1", "--seconds", "0.1", "--batch", "32", "--memory-steps", "50"]
+
+
+@pytest.fixture
+def extra_case() -> Iterator[str]:
+    def build(settings: speed.BenchSettings) -> speed.Runner:
+        raise speed.CaseUnavailable("not on this machine")
+
+    key = "test_unavailable"
+    speed.register_case(
+        speed.Case(key=key, label="(x) unavailable", build=build, default=False)
+    )
+    yield key
+    del speed.CASES[key]
+
+
+def test_speed_cli_reports_all_four_cases(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    path = tmp_path / "speed.json"
+    assert main(["speed", *TINY, "--json", str(path)]) == 0
+    out = capsys.readouterr().out
+    result = json.loads(path.read_text())
+    assert tuple(result["cases"]) == DEFAULT_CASES
+    for key, case in result["cases"].items():
+        assert case["status"] == "ok", (key, case.get("reason"))
+        assert len(case["rates"]) == 1
+        assert case["median"] > 0, key
+        assert case["steps_per_repeat"] >= 1
+        assert case["label"] in out
+    assert result["cases"]["batched"]["units_per_step"] == 32
+    assert result["cases"]["parallel_env"]["real_time_factor"] > 0
+    assert result["cases"]["parallel_env"]["ratio_vs_mpe2"] > 0
+    assert result["calibration"]["ms_median"] > 0
+    mem = result["memory"]
+    assert mem["steps"] == 50
+    assert mem["tracemalloc_peak_kib"]["10x"] > 0
+    keys = [t["key"] for t in result["targets"]]
+    assert keys == [
+        "parallel_env_rate",
+        "parallel_env_vs_mpe2",
+        "batched_rate",
+        "memory_flat",
+    ]
+    for tgt in result["targets"]:
+        assert isinstance(tgt["passed"], bool)
+        assert ("PASS" if tgt["passed"] else "MISS") in out
+    assert "| case | env-steps/s (median) |" in out
+
+
+def test_skipped_case_and_selection(extra_case: str) -> None:
+    settings = speed.BenchSettings(
+        repeats=2, seconds=0.05, memory_steps=0, cases=("floor", extra_case)
+    )
+    result = speed.run_speed(settings)
+    assert list(result["cases"]) == ["floor", extra_case]
+    assert result["cases"][extra_case] == {
+        "label": "(x) unavailable",
+        "status": "skipped",
+        "reason": "not on this machine",
+    }
+    floor = result["cases"]["floor"]
+    assert len(floor["rates"]) == 2
+    assert floor["min"] <= floor["median"] <= floor["max"]
+    assert floor["spread"] >= 0
+    assert result["memory"] is None
+    by_key = {t["key"]: t for t in result["targets"]}
+    assert by_key["parallel_env_rate"]["passed"] is None
+    text = speed.format_markdown(result)
+    assert "skipped: not on this machine" in text
+    assert "n/a" in text
+
+
+def test_unknown_case_and_bad_settings_are_errors(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    assert main(["speed", "--cases", "nope"]) == 2
+    assert "unknown benchmark case(s) ['nope']" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="repeats"):
+        speed.BenchSettings(repeats=0)
+    with pytest.raises(ValueError, match="already registered"):
+        speed.register_case(speed.CASES["floor"])
+
+
+@pytest.mark.filterwarnings(OLD_API_WARNING)
+def test_floor_env_passes_the_parallel_api_test() -> None:
+    from pettingzoo.test import parallel_api_test
+
+    from masenv import scenarios
+
+    parallel_api_test(speed.FloorEnv(scenarios.get("default")), num_cycles=20)
