@@ -58,6 +58,33 @@ M' = M x (number of design lags, at least 1) own-network nodes per step; D = num
 of neighbour slots, G = grid nodes per neighbour. The paper's adaptation rates
 :math:`\tau_{j,i}` are called ``lr`` to keep :math:`\tau` for delays.
 
+Notes
+-----
+Decisions where the paper and the method-spec are silent ([R]):
+
+* **Digital implementation** (spec 4.6): forward Euler at ``ctx.dt``; every rate is
+  evaluated with the values of the current tick, then all states are advanced.
+  The controller refuses periods slower than :math:`\iota/5` or with
+  :math:`dt\,\omega_o > 0.05` (spec 6): run it with ``sim.substeps = 1``.
+* **Neighbour outputs in (T1.1)**: the paper's :math:`\hat y_k` needs
+  communication; with a message channel the neighbours send
+  :math:`(\hat y_k, \dot{\hat y}_k)/` ``message_scale`` and (T1.1) uses
+  :math:`\hat y_k`; without one the received :math:`y_k` replaces it
+  (``consensus_signal``). An all-zero message means "no packet yet".
+* **Regressors**: the first entry of :math:`\hat z_{j,i}` is the measured
+  :math:`y_j` (spec 4.4); histories start constant at the first sample. Design
+  lags are whole numbers of periods.
+* **Order 1**: :math:`u_{j,\varrho}` is the (T1.6) expression; :math:`q_{j,1}`
+  obeys :math:`\dot q_{j,1} = -c_{j,1} q_{j,1}` (stays 0).
+* **LK damping** (baseline b) enters like :math:`c_{j,i}`, i.e. inside the
+  :math:`1/\mathcal{H}_j` bracket at step 1, so every step gets
+  :math:`-\kappa_{j,i}\nu_{j,i}` in its error dynamics; the compensation signals
+  keep :math:`c_{j,i}`.
+* **Saturation**: the backlash inverse's internal model is advanced with the
+  saturated command. :math:`\mathcal{H}_j = 0` (no information) drops the
+  consensus terms instead of dividing by zero.
+* Observations (float32 in the simulator) are converted to float64 on reading.
+
 References
 ----------
 .. [1] H. Li, X. Y. Zhang, Z. Li et al., "Adaptive consensus control of heterogeneous
@@ -83,6 +110,7 @@ from numba import njit
 from controllers.base import (
     BlockLayout,
     ControlContext,
+    PackedController,
     block,
     check_nonneg,
     check_positive,
@@ -176,7 +204,13 @@ class AtcbaicParams:
     backlash_compensation : bool
         False gives baseline (a) of 5.1: identity inverse.
     eps_inv : float
-        Direction dead-band of the backlash inverse (3.3: 1e-4).
+        Direction dead-band of the backlash inverse. Method-spec 3.3 uses 1e-4 with
+        float64 measurements; the environment observes float32 (y rounded to
+        ~6e-8 m), which the observer chain amplifies by k_1/iota^2 ~ 7.5e4 into
+        ~5e-3 of noise on u_d, so a 1e-4 band lets the command flip across the
+        gap (TV(u) x100 on the third-order agents). 0.01 sits above that noise
+        floor at unchanged RMS (measured: TV 26/3/19 vs 3250/180/940 on WMR,
+        QUAD-A, QUAD-B; RMS within 1 %).
     pi_eps_factor : float
         PI inverse regularisation for :math:`p_0 = 0` (3.3 item 4: 0.05).
     compensation : bool
@@ -221,7 +255,7 @@ class AtcbaicParams:
     grid_width_y: float = 1.0
     grid_width_v: float = 0.5
     backlash_compensation: bool = True
-    eps_inv: float = 1e-4
+    eps_inv: float = 1e-2
     pi_eps_factor: float = 0.05
     compensation: bool = True
     lk_damping: bool = False
@@ -911,7 +945,7 @@ def atcbaic_step(
 
 
 # ============================================================ controller
-class Atcbaic:
+class Atcbaic(PackedController):
     """ATCBAIC scripted controller, batched over environments and agents.
 
     Parameters
@@ -957,7 +991,6 @@ class Atcbaic:
     ) -> None:
         self.ctx = ctx
         self.params = AtcbaicParams() if params is None else params
-        self.name = name
         prm = self.params
         dt = ctx.dt
         if dt > prm.iota / self.DT_IOTA_RATIO * (1 + _LAG_TOL):
@@ -1064,7 +1097,6 @@ class Atcbaic:
         cfg[C_HEADER : C_HEADER + stab.size] = stab
         cfg[C_HEADER + stab.size : C_HEADER + stab.size + ptab.size] = ptab
         cfg[cfg[C_LAGS] : cfg[C_LAGS] + n_banks] = lag_ticks
-        self.cfg: IntArray = cfg
 
         self.q0 = np.array([1.0 / nom.gain for nom in ctx.nominal])
         par = np.zeros((ctx.num_agents, self.param_layout.size))
@@ -1108,16 +1140,12 @@ class Atcbaic:
                 eps_inv=prm.eps_inv,
                 eps_p_factor=prm.pi_eps_factor,
             )
-        self.par: FloatArray = par
-        self._initial = np.zeros((ctx.num_agents, self.state_layout.size))
         sl = self.state_layout
+        initial = np.zeros((ctx.num_agents, sl.size))
         for j in range(ctx.num_agents):
-            self._initial[j, sl.slice("q_hat")] = self.q0[j]  # q_hat(0) = q0 (3.4)
-            inverse_reset(
-                self._initial[j, sl.slice("inverse")], par[j, pl.slice("inverse")]
-            )
-        self.state: FloatArray = np.zeros((0, ctx.num_agents, sl.size))
-        self.ticks: IntArray = np.zeros(0, dtype=np.int64)
+            initial[j, sl.slice("q_hat")] = self.q0[j]  # q_hat(0) = q0 (3.4)
+            inverse_reset(initial[j, sl.slice("inverse")], par[j, pl.slice("inverse")])
+        super().__init__(ctx, name, atcbaic_step, sl, initial, par, cfg)
 
     @property
     def uses_neighbour_estimates(self) -> bool:
@@ -1125,37 +1153,12 @@ class Atcbaic:
         sig = self.params.consensus_signal
         return sig == "estimate" or (sig == "auto" and self.ctx.message_dim >= 1)
 
-    # ---------------------------------------------------------------- protocol
-    def reset(self, num_envs: int) -> None:
-        """Allocate and initialise the state of ``num_envs`` environments."""
-        if not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
-        self.state = np.repeat(self._initial[None], num_envs, axis=0)
-        self.ticks = np.zeros(num_envs, dtype=np.int64)
-
-    def reset_envs(self, envs: npt.ArrayLike) -> None:
-        """Re-initialise the state of the environments with indices ``envs``."""
-        idx = np.asarray(envs, dtype=np.int64)
-        self.state[idx] = self._initial
-        self.ticks[idx] = 0
-
-    def act(self, obs: npt.NDArray[np.floating]) -> FloatArray:
-        """Actions (B, N, 1 + message_dim) in [-1, 1] for observations (B, N, obs)."""
-        out = np.empty((self.state.shape[0], self.state.shape[1], self.ctx.action_dim))
-        atcbaic_step(obs, out, self.state, self.ticks, self.par, self.cfg)
-        return out
-
     # ------------------------------------------------------------- diagnostics
-    def view(self, name: str) -> FloatArray:
-        """View (B, N, size) of state block ``name`` (e.g. ``"q_hat"``, ``"x_hat"``).
-
-        ``"signals"`` holds the scalars u_rho, u_d, u, y_tilde, H, F_L, yd_hat,
-        kappa_1 of the last tick (see :meth:`signal`).
-        """
-        return self.state[:, :, self.state_layout.slice(name)]
-
     def signal(self, name: str) -> FloatArray:
-        """Scalar signal (B, N) of the last tick: one of ``SIGNALS``."""
+        """Scalar signal (B, N) of the last tick: one of ``SIGNALS``.
+
+        u_rho, u_d, u, y_tilde, H, F_L, yd_hat (the broadcast rate) and kappa_1.
+        """
         return self.view("signals")[:, :, _SIGNALS.index(name)]
 
     SIGNALS: ClassVar[tuple[str, ...]] = _SIGNALS

@@ -17,6 +17,7 @@ kernels address ``x_hat``, ``theta_hat``, ... by block id instead of bare offset
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -32,6 +33,7 @@ __all__ = [
     "BlockLayout",
     "ControlContext",
     "Controller",
+    "PackedController",
     "block",
     "check_finite",
     "check_nonneg",
@@ -205,6 +207,113 @@ def block(vec: FloatArray, cfg: IntArray, base: int, blk: int) -> FloatArray:
     block ``blk`` spans ``vec[cfg[base + 2 blk] : cfg[base + 2 blk + 1]]``.
     """
     return vec[cfg[base + 2 * blk] : cfg[base + 2 * blk + 1]]
+
+
+#: Signature of a packed controller kernel: (obs, out, state, ticks, par, cfg).
+Kernel = Callable[..., None]
+
+
+class PackedController:
+    """Plumbing shared by the packed-kernel controllers (reset, act, views).
+
+    A subclass builds, once, the per-agent parameter rows ``par`` (N, P), the int64
+    configuration ``cfg``, the initial per-agent state ``initial`` (N, S) with its
+    :class:`BlockLayout`, and passes its numba kernel
+    ``kernel(obs, out, state, ticks, par, cfg)``. ``act`` is then one shape check
+    and one kernel call for the whole batch.
+
+    Parameters
+    ----------
+    ctx : ControlContext
+        What the controller may know.
+    name : str
+        Registry name.
+    kernel : callable
+        The compiled per-tick kernel.
+    state_layout : BlockLayout
+        Layout of one agent's packed state.
+    initial : ndarray, shape (N, S)
+        State of every agent right after a reset.
+    par : ndarray, shape (N, P)
+        Packed per-agent parameters.
+    cfg : ndarray, int64
+        Packed configuration (header and block tables).
+    """
+
+    def __init__(
+        self,
+        ctx: ControlContext,
+        name: str,
+        kernel: Kernel,
+        state_layout: BlockLayout,
+        initial: FloatArray,
+        par: FloatArray,
+        cfg: IntArray,
+    ) -> None:
+        self.ctx = ctx
+        self.name = name
+        self.state_layout = state_layout
+        self.par = np.ascontiguousarray(par, dtype=np.float64)
+        self.cfg = np.ascontiguousarray(cfg, dtype=np.int64)
+        self._kernel = kernel
+        self._initial = np.ascontiguousarray(initial, dtype=np.float64)
+        self.state: FloatArray = np.zeros((0, ctx.num_agents, state_layout.size))
+        self.ticks: IntArray = np.zeros(0, dtype=np.int64)
+        self._obs_shape: tuple[int, ...] = (0, ctx.num_agents, ctx.layout.size)
+        self._act_shape: tuple[int, ...] = (0, ctx.num_agents, ctx.action_dim)
+
+    def reset(self, num_envs: int) -> None:
+        """Allocate and initialise the state of ``num_envs`` environments."""
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        self.state = np.repeat(self._initial[None], num_envs, axis=0)
+        self.ticks = np.zeros(num_envs, dtype=np.int64)
+        n, o, a = self.ctx.num_agents, self.ctx.layout.size, self.ctx.action_dim
+        self._obs_shape = (num_envs, n, o)
+        self._act_shape = (num_envs, n, a)
+
+    def reset_envs(self, envs: npt.ArrayLike) -> None:
+        """Re-initialise the environments with indices ``envs`` (others continue)."""
+        idx = np.asarray(envs, dtype=np.int64)
+        self.state[idx] = self._initial
+        self.ticks[idx] = 0
+
+    def act(
+        self, obs: npt.NDArray[np.floating], out: FloatArray | None = None
+    ) -> FloatArray:
+        """Actions (B, N, 1 + message_dim) in [-1, 1] for observations (B, N, obs).
+
+        Parameters
+        ----------
+        obs : ndarray, shape (B, N, obs_dim)
+            Observations of one tick (float32 or float64).
+        out : ndarray, shape (B, N, 1 + message_dim), optional
+            Preallocated float64 output (C-contiguous); a new array by default.
+        """
+        if obs.shape != self._obs_shape:
+            raise ValueError(
+                f"{self.name}: observations of shape {obs.shape}, expected "
+                f"{self._obs_shape} (call reset(num_envs) first)"
+            )
+        if out is None:
+            out = np.empty(self._act_shape)
+        elif out.shape != self._act_shape or out.dtype != np.float64:
+            raise ValueError(f"{self.name}: out must be float64 {self._act_shape}")
+        self._kernel(obs, out, self.state, self.ticks, self.par, self.cfg)
+        return out
+
+    @property
+    def kernel(self) -> Kernel:
+        """The compiled per-tick kernel ``kernel(obs, out, state, ticks, par, cfg)``.
+
+        Exposed so that a fused simulation loop can call it without Python in
+        between (:meth:`masenv.core.BatchedCore.run_closed_loop`).
+        """
+        return self._kernel
+
+    def view(self, name: str) -> FloatArray:
+        """View (B, N, size) of state block ``name`` (writes go to the state)."""
+        return self.state[:, :, self.state_layout.slice(name)]
 
 
 # ---------------------------------------------------------------- validation

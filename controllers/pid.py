@@ -41,6 +41,7 @@ from numba import njit
 from controllers.base import (
     BlockLayout,
     ControlContext,
+    PackedController,
     block,
     check_nonneg,
     check_positive,
@@ -173,7 +174,7 @@ def pid_step(
         ticks[b] += 1
 
 
-class Pid:
+class Pid(PackedController):
     """Consensus PID baseline (method-spec 5.1 d), batched over envs and agents.
 
     Parameters
@@ -189,20 +190,17 @@ class Pid:
     def __init__(
         self, ctx: ControlContext, params: PidParams | None = None, name: str = "pid"
     ) -> None:
-        self.ctx = ctx
         self.params = PidParams() if params is None else params
-        self.name = name
         prm = self.params
         lay = ctx.layout
-        self.state_layout = BlockLayout(_STATE_BLOCKS, (len(_SIGNALS), INV_STATE_SIZE))
-        stab = self.state_layout.table().reshape(-1)
+        sl = BlockLayout(_STATE_BLOCKS, (len(_SIGNALS), INV_STATE_SIZE))
+        stab = sl.table().reshape(-1)
         cfg = np.zeros(C_STAB + 1 + stab.size, dtype=np.int64)
         cfg[C_OY], cfg[C_OLW], cfg[C_OYR] = lay.Y, lay.LEADER_WEIGHT, lay.Y_REF
         cfg[C_ONB], cfg[C_OSTRIDE] = lay.NEIGHBOURS, lay.neighbour_stride
         cfg[C_DEG] = lay.max_in_degree
         cfg[C_STAB] = C_STAB + 1  # the state block table follows the header
         cfg[C_STAB + 1 :] = stab
-        self.cfg: IntArray = cfg
         par = np.zeros((ctx.num_agents, P_INV + INV_PARAM_SIZE))
         for j, nom in enumerate(ctx.nominal):
             i = nom.order - 1
@@ -216,35 +214,11 @@ class Pid:
                 eps_inv=prm.eps_inv,
                 eps_p_factor=prm.pi_eps_factor,
             )
-        self.par: FloatArray = par
-        sl = self.state_layout
-        self._initial = np.zeros((ctx.num_agents, sl.size))
+        initial = np.zeros((ctx.num_agents, sl.size))
         for j in range(ctx.num_agents):
-            inverse_reset(self._initial[j, sl.slice("inverse")], par[j, P_INV:])
-        self.state: FloatArray = np.zeros((0, ctx.num_agents, sl.size))
-        self.ticks: IntArray = np.zeros(0, dtype=np.int64)
-
-    def reset(self, num_envs: int) -> None:
-        """Allocate and initialise the state of ``num_envs`` environments."""
-        if not isinstance(num_envs, int) or num_envs < 1:
-            raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
-        self.state = np.repeat(self._initial[None], num_envs, axis=0)
-        self.ticks = np.zeros(num_envs, dtype=np.int64)
-
-    def reset_envs(self, envs: npt.ArrayLike) -> None:
-        """Re-initialise the state of the environments with indices ``envs``."""
-        idx = np.asarray(envs, dtype=np.int64)
-        self.state[idx] = self._initial
-        self.ticks[idx] = 0
-
-    def act(self, obs: npt.NDArray[np.floating]) -> FloatArray:
-        """Actions (B, N, 1 + message_dim) in [-1, 1] for observations (B, N, obs)."""
-        out = np.empty((self.state.shape[0], self.state.shape[1], self.ctx.action_dim))
-        pid_step(obs, out, self.state, self.ticks, self.par, self.cfg)
-        return out
+            inverse_reset(initial[j, sl.slice("inverse")], par[j, P_INV:])
+        super().__init__(ctx, name, pid_step, sl, initial, par, cfg)
 
     def signal(self, name: str) -> FloatArray:
         """Signal (B, N) of the last tick: e, integral, e_f, u_d or u."""
-        return self.state[:, :, self.state_layout.slice("signals")][
-            :, :, _SIGNALS.index(name)
-        ]
+        return self.view("signals")[:, :, _SIGNALS.index(name)]

@@ -235,5 +235,47 @@ def _run_speed(args: argparse.Namespace) -> int:
     return 0
 
 
+# --------------------------------------------------------------------------- bench
+@register_command
+def _add_bench(sub: SubParsers) -> None:
+    from train.benchmark import add_arguments, cli
+
+    p = sub.add_parser(
+        "bench",
+        help="benchmark controllers on seeds with common random numbers",
+        description="Run every controller on every seed (common random numbers: "
+        "same disturbances, noise, delays and initial conditions), print the "
+        "metrics table and the paper-claim lines, and write results.json/.md/.csv "
+        "and figures into --out.",
+    )
+    add_arguments(p)
+    p.set_defaults(handler=cli)
+
+
+# --------------------------------------------------------------------------- train
+@register_command
+def _add_train(sub: SubParsers) -> None:
+    p = sub.add_parser(
+        "train",
+        help="train a PPO policy (from scratch or residual on ATCBAIC/PID)",
+        description="Train PPO with parameter sharing on a scenario: 'ppo' learns "
+        "the env's own action from scratch, 'residual' learns a correction "
+        "u = sat(u_base + beta a_res) on top of the base controller running at "
+        "its 2 ms design rate inside each 20 ms RL step. Writes config.json, "
+        "policy/ (loadable bundle), checkpoints/, logs/ (CSV, TensorBoard), "
+        "eval.csv and result.json into --out. Needs the 'rl' extra.",
+    )
+    from train.train import add_arguments  # imports torch and SB3: only here
+
+    add_arguments(p)
+    p.set_defaults(handler=_run_train)
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from train.train import cli
+
+    return cli(args)
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

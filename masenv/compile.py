@@ -106,6 +106,7 @@ def compile_scenario(scn: Scenario) -> Compiled:
     si[K.SI_NKINDS] = len(AGENT_KINDS)
     si[K.SI_H] = ring
     si[K.SI_HC] = ring_c
+    si[K.SI_SUB] = sim.substeps
 
     n_ops = max((len(a.actuator.pi_weights) for a in scn.agents), default=1)
     ap = np.zeros((n_agents, K.AP_SIZE))

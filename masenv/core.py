@@ -11,6 +11,7 @@ on top.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -214,6 +215,102 @@ class BatchedCore:
         )
         self.rew[b] = 0.0
         self._needs_reset[b] = False
+
+    def run_closed_loop(
+        self,
+        controller: Any,
+        n_steps: int,
+        residual: FloatArray | None = None,
+        record: bool = False,
+    ) -> tuple[FloatArray, dict[str, FloatArray]]:
+        """Run ``n_steps`` env steps with a packed compiled controller in the loop.
+
+        The whole loop runs in one compiled call (:func:`masenv.kernels.closed_loop`)
+        and is bit-identical to alternating ``controller.act(obs)`` and
+        :meth:`step` from Python.
+
+        Parameters
+        ----------
+        controller : PackedController
+            A controller exposing ``kernel``, ``state``, ``ticks``, ``par`` and
+            ``cfg`` (see :mod:`controllers.base`), reset for ``num_envs`` envs.
+        n_steps : int
+            Env steps to run.
+        residual : ndarray, shape (B, N), optional
+            Added to the command entry (normalised units) before clipping to
+            [-1, 1], held over the ``n_steps`` steps (residual policies).
+        record : bool
+            Also return the true outputs, commands and actuator outputs of every
+            step, arrays of shape (n_steps, B, N).
+
+        Returns
+        -------
+        reward_sum : ndarray, shape (B, N)
+            Sum of the per-step rewards.
+        records : dict of str to ndarray
+            ``{"y", "u", "w"}`` if ``record``, else empty.
+        """
+        if self._needs_reset.any():
+            raise RuntimeError("BatchedCore.run_closed_loop called before reset")
+        b, n = self.num_envs, self.n_agents
+        if controller.state.shape[0] != b:
+            raise ValueError(
+                f"controller was reset for {controller.state.shape[0]} envs, "
+                f"the core has {b}"
+            )
+        res = np.zeros((b, n)) if residual is None else np.ascontiguousarray(residual)
+        if res.shape != (b, n):
+            raise ValueError(f"residual: expected shape ({b}, {n}), got {res.shape}")
+        rows = n_steps if record else 0
+        rec = {k: np.zeros((rows, b, n)) for k in ("y", "u", "w")}
+        rew_sum = np.zeros((b, n))
+        actions = np.zeros((b, n, self.action_dim))
+        p = self.p
+        self.tick = K.closed_loop(
+            controller.kernel,
+            n_steps,
+            self.tick,
+            p.sp,
+            p.si,
+            p.ap,
+            p.ai,
+            p.api,
+            p.tf,
+            p.ti,
+            p.ptr,
+            p.dist_idx,
+            p.nb_i,
+            p.nb_w,
+            p.edge_i,
+            p.lc,
+            p.mk,
+            self.x,
+            self.hist,
+            self.ag,
+            self.dly,
+            self.piz,
+            self.msg,
+            self.ev,
+            self.key,
+            self.dist,
+            self.send,
+            self.edge,
+            self.arrive,
+            self.recv,
+            self.obs,
+            self.rew,
+            controller.state,
+            controller.ticks,
+            controller.par,
+            controller.cfg,
+            actions,
+            res,
+            rew_sum,
+            rec["y"],
+            rec["u"],
+            rec["w"],
+        )
+        return rew_sum, (rec if record else {})
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, FloatArray, BoolArray]:
         """Advance every env by one env step (``substeps`` plant steps).

@@ -5,11 +5,18 @@ with the *joint* action of all followers and returns their *joint* observation. 
 is registered with Gymnasium as ``masenv/Consensus-v0`` (see
 :mod:`masenv.registration`) and is meant for single-agent algorithms (a central
 controller) and for Gymnasium/SB3 tooling that needs a plain :class:`gymnasium.Env`.
+
+This module also defines :class:`BatchedStepper`, the interface both this view and
+:class:`masenv.vec_env.Sb3VecEnv` drive: a :class:`~masenv.core.BatchedCore` (through
+:class:`CoreStepper`, see :func:`as_stepper`) or anything else that steps B copies
+of a scenario, e.g. the residual-RL stepper :class:`agents.residual.ResidualCore`
+(base controller inside the environment step). Pass it as ``core=``.
 """
 
 from __future__ import annotations
 
-from typing import Any, SupportsFloat
+from collections.abc import Sequence
+from typing import Any, Protocol, SupportsFloat, runtime_checkable
 
 import gymnasium
 import numpy as np
@@ -19,13 +26,175 @@ from masenv import scenarios
 from masenv.config import Scenario, apply_overrides
 from masenv.core import BatchedCore
 from masenv.leader import leader_eval, leader_params
+from masenv.types import BoolArray, FloatArray
 
-__all__ = ["CentralizedEnv"]
+__all__ = ["BatchedStepper", "CentralizedEnv", "CoreStepper", "as_stepper"]
 
 #: Reason written to ``info["reason"]`` when the state diverged.
 REASON_DIVERGED = "diverged"
 #: Reason written to ``info["reason"]`` when the episode reached its step limit.
 REASON_HORIZON = "horizon"
+
+
+@runtime_checkable
+class BatchedStepper(Protocol):
+    """B copies of a scenario stepped together, arrays in and out (no dicts).
+
+    The views (:class:`CentralizedEnv`, :class:`masenv.vec_env.Sb3VecEnv`) only use
+    the members below. Observations are per agent, ``(B, N, obs_dim)`` float32;
+    actions ``(B, N, action_dim)`` in [-1, 1]; rewards ``(B, N)``.
+    """
+
+    scenario: Scenario
+    num_envs: int
+
+    @property
+    def n_agents(self) -> int:
+        """Number of followers N."""
+        ...
+
+    @property
+    def action_dim(self) -> int:
+        """Action length per agent."""
+        ...
+
+    @property
+    def max_steps(self) -> int:
+        """Steps of one episode (the truncation limit)."""
+        ...
+
+    def observation_bounds(self) -> tuple[FloatArray, FloatArray]:
+        """Finite per-agent lower and upper observation bounds, shape (obs_dim,)."""
+        ...
+
+    def reset(
+        self,
+        seeds: Sequence[int | None] | None = None,
+        envs: Sequence[int] | None = None,
+    ) -> np.ndarray:
+        """Reset envs ``envs`` (default all) and return every observation."""
+        ...
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, FloatArray, BoolArray]:
+        """Advance every env one step: ``(obs, reward, diverged)``."""
+        ...
+
+    @property
+    def x(self) -> FloatArray:
+        """True plant states (B, N, n)."""
+        ...
+
+    @property
+    def u(self) -> FloatArray:
+        """Commands (B, N), physical units."""
+        ...
+
+    @property
+    def w(self) -> FloatArray:
+        """Actuator outputs (B, N)."""
+        ...
+
+    @property
+    def t(self) -> FloatArray:
+        """Simulated time of every env (s)."""
+        ...
+
+    @property
+    def diverged(self) -> BoolArray:
+        """Envs whose state diverged (B,)."""
+        ...
+
+
+class CoreStepper:
+    """:class:`~masenv.core.BatchedCore` as a :class:`BatchedStepper`.
+
+    Adds the two members the core does not have (``observation_bounds`` from the
+    observation layout and ``max_steps`` from the scenario horizon) and delegates
+    everything else to the core.
+
+    Parameters
+    ----------
+    core : BatchedCore
+        The simulator.
+    """
+
+    def __init__(self, core: BatchedCore) -> None:
+        self.core = core
+        self.scenario = core.scenario
+        self.num_envs = core.num_envs
+
+    @property
+    def n_agents(self) -> int:
+        """Number of followers N."""
+        return self.core.n_agents
+
+    @property
+    def action_dim(self) -> int:
+        """Command plus message."""
+        return self.core.action_dim
+
+    @property
+    def max_steps(self) -> int:
+        """The scenario horizon in env steps."""
+        return self.scenario.sim.max_steps
+
+    def observation_bounds(self) -> tuple[FloatArray, FloatArray]:
+        """Bounds of :class:`masenv.obs.ObsLayout`."""
+        return self.core.layout.bounds(self.scenario)
+
+    def reset(
+        self,
+        seeds: Sequence[int | None] | None = None,
+        envs: Sequence[int] | None = None,
+    ) -> np.ndarray:
+        """:meth:`masenv.core.BatchedCore.reset`."""
+        return self.core.reset(seeds, envs)
+
+    def step(self, actions: np.ndarray) -> tuple[np.ndarray, FloatArray, BoolArray]:
+        """:meth:`masenv.core.BatchedCore.step`."""
+        return self.core.step(actions)
+
+    @property
+    def x(self) -> FloatArray:
+        """True plant states (B, N, n)."""
+        return self.core.x
+
+    @property
+    def u(self) -> FloatArray:
+        """Commands (B, N)."""
+        return self.core.u
+
+    @property
+    def w(self) -> FloatArray:
+        """Actuator outputs (B, N)."""
+        return self.core.w
+
+    @property
+    def t(self) -> FloatArray:
+        """Simulated time (B,)."""
+        return self.core.t
+
+    @property
+    def diverged(self) -> BoolArray:
+        """Diverged envs (B,)."""
+        return self.core.diverged
+
+
+def as_stepper(core: BatchedCore | BatchedStepper) -> BatchedStepper:
+    """Wrap a :class:`~masenv.core.BatchedCore` in :class:`CoreStepper`; pass others.
+
+    Raises
+    ------
+    TypeError
+        If ``core`` is neither a core nor a :class:`BatchedStepper`.
+    """
+    if isinstance(core, BatchedCore):
+        return CoreStepper(core)
+    if not isinstance(core, BatchedStepper):
+        raise TypeError(
+            f"core must be a BatchedCore or a BatchedStepper, got {type(core).__name__}"
+        )
+    return core
 
 
 class CentralizedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
@@ -73,7 +242,10 @@ class CentralizedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     ``scenario`` (name or :class:`~masenv.config.Scenario`), ``max_episode_steps``
     (default: the scenario horizon in env steps) and any ``sim``/``reward``/
     ``comm``/``leader`` field as a keyword override (unknown keys raise
-    ``TypeError``).
+    ``TypeError``). ``core``: an injected :class:`BatchedStepper` with
+    ``num_envs == 1`` (e.g. a residual stepper with a base controller inside);
+    the scenario, spaces and default step limit then come from it, and
+    ``scenario``/overrides must not be given.
 
     ## Version History
     * v0: initial release.
@@ -87,9 +259,17 @@ class CentralizedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         scenario: str | Scenario = "default",
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
+        core: BatchedCore | BatchedStepper | None = None,
         **overrides: Any,
     ) -> None:
-        scn = scenarios.get(scenario) if isinstance(scenario, str) else scenario
+        if core is not None:
+            if overrides or scenario != "default":
+                raise TypeError(
+                    "CentralizedEnv: pass either core= or scenario/overrides, not both"
+                )
+            scn = core.scenario
+        else:
+            scn = scenarios.get(scenario) if isinstance(scenario, str) else scenario
         if not isinstance(scn, Scenario):
             raise TypeError(
                 f"scenario must be a name or a Scenario, got {type(scn).__name__}"
@@ -101,11 +281,19 @@ class CentralizedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             )
         self.render_mode = render_mode
         self.scenario = apply_overrides(scn, overrides)
-        self.core = BatchedCore(self.scenario, 1)
-        self.n_agents = self.core.n_agents
-        self.agent_action_dim = self.core.action_dim
+        self.core: BatchedCore | BatchedStepper = (
+            BatchedCore(self.scenario, 1) if core is None else core
+        )
+        self._stepper = as_stepper(self.core)
+        if self._stepper.num_envs != 1:
+            raise ValueError(
+                f"CentralizedEnv needs a stepper with num_envs == 1, got "
+                f"{self._stepper.num_envs}"
+            )
+        self.n_agents = self._stepper.n_agents
+        self.agent_action_dim = self._stepper.action_dim
         self.possible_agents = [f"follower_{j}" for j in range(self.n_agents)]
-        lo, hi = self.core.layout.bounds(self.scenario)
+        lo, hi = self._stepper.observation_bounds()
         self.observation_space = spaces.Box(
             np.tile(lo, self.n_agents).astype(np.float32),
             np.tile(hi, self.n_agents).astype(np.float32),
@@ -115,7 +303,7 @@ class CentralizedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             -1.0, 1.0, (self.n_agents * self.agent_action_dim,), dtype=np.float32
         )
         if max_episode_steps is None:
-            max_episode_steps = self.scenario.sim.max_steps
+            max_episode_steps = self._stepper.max_steps
         if int(max_episode_steps) < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
         self.max_episode_steps = int(max_episode_steps)
@@ -145,7 +333,7 @@ class CentralizedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
             Per-agent diagnostics (see the class docstring).
         """
         super().reset(seed=seed)
-        obs = self.core.reset([seed])
+        obs = self._stepper.reset([seed])
         self._steps = 0
         self._done = False
         info = self._info(np.zeros(self.n_agents, dtype=bool))
@@ -207,7 +395,7 @@ class CentralizedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
                 "step() called on a finished episode: call reset() first"
             )
         arr, clipped = self._action_array(action)
-        obs, rew, diverged = self.core.step(arr)
+        obs, rew, diverged = self._stepper.step(arr)
         self._steps += 1
         div = bool(diverged[0])
         truncated = div or self._steps >= self.max_episode_steps
@@ -219,7 +407,7 @@ class CentralizedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
         return obs.reshape(-1), float(rew[0].mean()), False, truncated, info
 
     def _info(self, clipped: np.ndarray) -> dict[str, Any]:
-        core = self.core
+        core = self._stepper
         y = core.x[0, :, 0].copy()
         y_ref = np.full(self.n_agents, leader_eval(*self._leader, float(core.t[0]))[0])
         return {
@@ -235,4 +423,4 @@ class CentralizedEnv(gymnasium.Env[np.ndarray, np.ndarray]):
     @property
     def diverged(self) -> bool:
         """Whether the current episode's state diverged."""
-        return bool(self.core.diverged[0])
+        return bool(self._stepper.diverged[0])

@@ -53,6 +53,7 @@ References
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 from numba import njit
@@ -91,7 +92,8 @@ SI_HOLD = 5
 SI_NKINDS = 6
 SI_H = 7
 SI_HC = 8
-SI_SIZE = 9
+SI_SUB = 9  # plant steps per env step
+SI_SIZE = 10
 # ap: per-agent floats
 AP_GAIN = 0
 AP_M = 1
@@ -763,6 +765,113 @@ def core_step(
         observe(b, sp, si, ap, ai, lc, nb_i, nb_w, ag, ev, recv, obs_out)
         reward(b, sp, si, lc, nb_i, nb_w, edge_i, x, ag, ev, rew_out)
     return tick + n_sub
+
+
+@njit(cache=True)
+def closed_loop(
+    kernel: Callable[..., None],  # dispatcher: kernel(obs, out, state, ticks, par, cfg)
+    n_steps: int,
+    tick: int,
+    sp: np.ndarray,
+    si: np.ndarray,
+    ap: np.ndarray,
+    ai: np.ndarray,
+    api: np.ndarray,
+    tf: np.ndarray,
+    ti: np.ndarray,
+    ptr: np.ndarray,
+    dist_idx: np.ndarray,
+    nb_i: np.ndarray,
+    nb_w: np.ndarray,
+    edge_i: np.ndarray,
+    lc: np.ndarray,
+    mk: np.ndarray,
+    x: np.ndarray,
+    hist: np.ndarray,
+    ag: np.ndarray,
+    dly: np.ndarray,
+    piz: np.ndarray,
+    msg: np.ndarray,
+    ev: np.ndarray,
+    key: np.ndarray,
+    dist: np.ndarray,
+    send: np.ndarray,
+    edge: np.ndarray,
+    arrive: np.ndarray,
+    recv: np.ndarray,
+    obs: np.ndarray,
+    rew: np.ndarray,
+    c_state: np.ndarray,
+    c_ticks: np.ndarray,
+    c_par: np.ndarray,
+    c_cfg: np.ndarray,
+    actions: np.ndarray,
+    residual: np.ndarray,
+    rew_sum: np.ndarray,
+    rec_y: np.ndarray,
+    rec_u: np.ndarray,
+    rec_w: np.ndarray,
+) -> int:
+    """``n_steps`` env steps with a compiled controller in the loop; returns tick.
+
+    Each step: ``kernel`` maps the current observations ``obs`` (float32, exactly
+    what an agent observes) to ``actions``; ``residual`` (B, N) is added to the
+    command entry and clipped to [-1, 1] (all zeros: the controller alone, exactly);
+    then one :func:`core_step`. Rewards are summed into ``rew_sum``; if ``rec_y`` has
+    ``n_steps`` rows, true outputs, commands and actuator outputs are recorded.
+    Equivalent, bit for bit, to calling the controller and :func:`core_step` from
+    Python in turn, without the per-step dispatch cost.
+    """
+    record = rec_y.shape[0] >= n_steps
+    n_agents = si[SI_N]
+    for k in range(n_steps):
+        kernel(obs, actions, c_state, c_ticks, c_par, c_cfg)
+        for b in range(actions.shape[0]):
+            for j in range(n_agents):
+                a = actions[b, j, 0] + residual[b, j]
+                actions[b, j, 0] = min(max(a, -1.0), 1.0)
+        tick = core_step(
+            tick,
+            si[SI_SUB],
+            sp,
+            si,
+            ap,
+            ai,
+            api,
+            tf,
+            ti,
+            ptr,
+            dist_idx,
+            nb_i,
+            nb_w,
+            edge_i,
+            lc,
+            mk,
+            x,
+            hist,
+            ag,
+            dly,
+            piz,
+            msg,
+            ev,
+            key,
+            dist,
+            send,
+            edge,
+            arrive,
+            recv,
+            actions,
+            obs,
+            rew,
+        )
+        for b in range(rew.shape[0]):
+            for j in range(n_agents):
+                rew_sum[b, j] += rew[b, j]
+                if record:
+                    rec_y[k, b, j] = x[b, j, 0]
+                    rec_u[k, b, j] = ag[b, j, AG_U]
+                    rec_w[k, b, j] = ag[b, j, AG_W]
+    return tick
 
 
 @njit(cache=True)

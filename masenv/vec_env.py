@@ -8,7 +8,9 @@ agents. Unlike the SuperSuit recipe it works with ``PPO(..., seed=...)`` and wri
 ``TimeLimit.truncated`` so SB3 bootstraps the value at the horizon.
 
 This module imports Stable-Baselines3 (and therefore torch); ``import masenv`` does
-not. Use :func:`masenv.sb3_vec_env` to build it.
+not. Use :func:`masenv.sb3_vec_env` to build it, or pass any
+:class:`~masenv.gym_env.BatchedStepper` as ``core=`` (e.g. the residual-RL stepper
+:class:`agents.residual.ResidualCore`, which runs a base controller inside each step).
 """
 
 from __future__ import annotations
@@ -30,8 +32,9 @@ from stable_baselines3.common.vec_env.base_vec_env import (
 from masenv import scenarios
 from masenv.config import Scenario, apply_overrides
 from masenv.core import BatchedCore
+from masenv.gym_env import BatchedStepper, as_stepper
 
-__all__ = ["Sb3VecEnv", "make_sb3_vec_env"]
+__all__ = ["BatchedStepper", "Sb3VecEnv", "make_sb3_vec_env"]
 
 #: ``info["reason"]`` when the state of a copy diverged.
 REASON_DIVERGED = "diverged"
@@ -49,15 +52,19 @@ class Sb3VecEnv(VecEnv):
     num_envs : int, default 8
         Number of simulated copies B (the SB3 ``num_envs`` is ``B * N``).
     max_episode_steps : int, optional
-        Episode length in env steps (default: the scenario horizon).
+        Episode length in env steps (default: the scenario horizon, or the
+        stepper's ``max_steps``).
+    core : BatchedCore or BatchedStepper, optional
+        An injected batched stepper; ``scenario``, ``num_envs`` and the overrides
+        must then be left at their defaults (they come from the stepper).
     **overrides
         Fields of the scenario's ``sim``/``reward``/``comm``/``leader`` sections
         (unknown keys raise ``TypeError``).
 
     Attributes
     ----------
-    core : BatchedCore
-        The simulator (B copies).
+    core : BatchedCore or BatchedStepper
+        The simulator (B copies): the injected stepper, else a new core.
     num_copies : int
         B.
     n_agents : int
@@ -95,29 +102,42 @@ class Sb3VecEnv(VecEnv):
         scenario: str | Scenario = "default",
         num_envs: int = 8,
         max_episode_steps: int | None = None,
+        core: BatchedCore | BatchedStepper | None = None,
         **overrides: Any,
     ) -> None:
-        scn = scenarios.get(scenario) if isinstance(scenario, str) else scenario
+        if core is not None:
+            if overrides or scenario != "default" or num_envs != 8:
+                raise TypeError(
+                    "Sb3VecEnv: with core= the scenario, num_envs and overrides "
+                    "come from the stepper; do not pass them"
+                )
+            scn = core.scenario
+            num_envs = core.num_envs
+        else:
+            scn = scenarios.get(scenario) if isinstance(scenario, str) else scenario
         if not isinstance(scn, Scenario):
             raise TypeError(
                 f"scenario must be a name or a Scenario, got {type(scn).__name__}"
             )
         self.scenario = apply_overrides(scn, overrides)
-        self.core = BatchedCore(self.scenario, num_envs)
+        self.core: BatchedCore | BatchedStepper = (
+            BatchedCore(self.scenario, num_envs) if core is None else core
+        )
+        self._stepper = as_stepper(self.core)
         self.num_copies = num_envs
-        self.n_agents = self.core.n_agents
+        self.n_agents = self._stepper.n_agents
         self.possible_agents = [f"follower_{j}" for j in range(self.n_agents)]
         self.render_mode: str | None = None
         if max_episode_steps is None:
-            max_episode_steps = self.scenario.sim.max_steps
+            max_episode_steps = self._stepper.max_steps
         if int(max_episode_steps) < 1:
             raise ValueError(f"max_episode_steps must be >= 1, got {max_episode_steps}")
         self.max_episode_steps = int(max_episode_steps)
-        lo, hi = self.core.layout.bounds(self.scenario)
+        lo, hi = self._stepper.observation_bounds()
         obs_space = spaces.Box(
             lo.astype(np.float32), hi.astype(np.float32), dtype=np.float32
         )
-        act_space = spaces.Box(-1.0, 1.0, (self.core.action_dim,), dtype=np.float32)
+        act_space = spaces.Box(-1.0, 1.0, (self._stepper.action_dim,), dtype=np.float32)
         super().__init__(num_envs * self.n_agents, obs_space, act_space)
         b = num_envs
         self._copy_seeds: list[int | None] = [None] * b
@@ -158,7 +178,7 @@ class Sb3VecEnv(VecEnv):
         ndarray, shape (B * N, obs_dim), float32
             First observation of every sub-env.
         """
-        obs = self.core.reset(self._copy_seeds)
+        obs = self._stepper.reset(self._copy_seeds)
         self._copy_seeds = [None] * self.num_copies
         self._reset_seeds()
         self._reset_options()
@@ -185,7 +205,7 @@ class Sb3VecEnv(VecEnv):
         """
         if not self._started:
             raise RuntimeError("step_async() called before reset()")
-        dim = self.core.action_dim
+        dim = self._stepper.action_dim
         arr = np.asarray(actions, dtype=np.float64)
         if arr.shape != (self.num_envs, dim):
             if arr.size != self.num_envs * dim:
@@ -223,7 +243,7 @@ class Sb3VecEnv(VecEnv):
         if self._actions is None:
             raise RuntimeError("step_wait() called without step_async()")
         acts, self._actions = self._actions, None
-        obs, rew, diverged = self.core.step(acts)
+        obs, rew, diverged = self._stepper.step(acts)
         self._steps += 1
         self._returns += rew
         done = diverged | (self._steps >= self.max_episode_steps)
@@ -232,7 +252,7 @@ class Sb3VecEnv(VecEnv):
         if done.any():
             ended = np.flatnonzero(done)
             terminal = obs[ended]  # (k, N, D) fresh copy
-            obs[ended] = self.core.reset(envs=ended.tolist())[ended]
+            obs[ended] = self._stepper.reset(envs=ended.tolist())[ended]
             elapsed = round(time.perf_counter() - self._t0, 6)
             lengths = self._steps[ended].tolist()
             returns = self._returns[ended].tolist()
@@ -333,6 +353,7 @@ def make_sb3_vec_env(
     scenario: str | Scenario = "default",
     num_envs: int = 8,
     seed: int | None = None,
+    core: BatchedCore | BatchedStepper | None = None,
     **overrides: Any,
 ) -> Sb3VecEnv:
     """Build an :class:`Sb3VecEnv`, seeded with ``seed`` for its first reset.
@@ -345,6 +366,8 @@ def make_sb3_vec_env(
         Number of simulated copies B (SB3 sees ``B * N`` sub-envs).
     seed : int, optional
         Copy b is seeded with ``seed + b`` at the first reset.
+    core : BatchedCore or BatchedStepper, optional
+        Injected stepper (then ``scenario`` and ``num_envs`` are taken from it).
     **overrides
         ``max_episode_steps`` or scenario section fields.
 
@@ -353,7 +376,10 @@ def make_sb3_vec_env(
     Sb3VecEnv
         The vectorised env (not yet reset; SB3 algorithms reset it).
     """
-    venv = Sb3VecEnv(scenario, num_envs, **overrides)
+    if core is not None:
+        venv = Sb3VecEnv(core=core, **overrides)
+    else:
+        venv = Sb3VecEnv(scenario, num_envs, **overrides)
     if seed is not None:
         venv.seed(seed)
     return venv

@@ -87,6 +87,7 @@ class BenchConfig:
     progress: bool = True
     figures: bool = True
     controller_options: dict[str, dict[str, Any]] = field(default_factory=dict)
+    command: str = ""
 
     def __post_init__(self) -> None:
         if not self.controllers:
@@ -124,7 +125,12 @@ def rollout(
     seeds: Sequence[int],
     progress: Callable[[int], None] | None = None,
 ) -> Rollout:
-    """Run ``policy`` on all ``seeds`` at once (one batch) for the scenario horizon."""
+    """Run ``policy`` on all ``seeds`` at once (one batch) for the scenario horizon.
+
+    Packed compiled controllers run in the fused loop
+    (:meth:`BatchedCore.run_closed_loop`, bit-identical to the Python loop);
+    anything else through ``policy.act`` step by step.
+    """
     core = BatchedCore(scn, len(seeds))
     obs = core.reset(list(seeds))
     policy.reset(num_envs=len(seeds))
@@ -135,14 +141,24 @@ def rollout(
     w = np.empty((s, n_steps + 1, n))
     y[:, 0], u[:, 0], w[:, 0] = core.x[:, :, 0], core.u, core.w
     chunk = max(1, n_steps // 100)
+    fused = hasattr(policy.controller, "kernel")
     start = time.perf_counter()
-    for k in range(1, n_steps + 1):
-        obs, _, _ = core.step(policy.act(obs))
-        y[:, k] = core.x[:, :, 0]
-        u[:, k] = core.u
-        w[:, k] = core.w
-        if progress is not None and k % chunk == 0:
-            progress(chunk)
+    k = 0
+    while k < n_steps:
+        m = min(chunk, n_steps - k)
+        if fused:
+            _, rec = core.run_closed_loop(policy.controller, m, record=True)
+            for arr, key in ((y, "y"), (u, "u"), (w, "w")):
+                arr[:, k + 1 : k + 1 + m] = rec[key].transpose(1, 0, 2)
+        else:
+            for i in range(m):
+                obs, _, _ = core.step(policy.act(obs))
+                y[:, k + 1 + i] = core.x[:, :, 0]
+                u[:, k + 1 + i] = core.u
+                w[:, k + 1 + i] = core.w
+        k += m
+        if progress is not None:
+            progress(m)
     wall = time.perf_counter() - start
     t = np.arange(n_steps + 1) * scn.sim.env_dt
     y_ref = reference(scn.leader, t)[0]
@@ -270,7 +286,7 @@ def run(cfg: BenchConfig) -> tuple[dict[str, Any], dict[str, Rollout]]:
     bar.close()
     doc["claims"] = claims(per)
     doc["machine"] = _machine()
-    doc["command"] = "masenv bench " + " ".join(sys.argv[2:]) if sys.argv else ""
+    doc["command"] = cfg.command
     return doc, rolls
 
 
@@ -472,6 +488,10 @@ def cli(args: argparse.Namespace) -> int:
         out=args.out,
         figures=not args.no_figures,
         progress=not args.no_progress,
+        command=(
+            f"masenv bench --scenario {args.scenario} --controllers "
+            f"{args.controllers} --seeds {args.seeds} --horizon {args.horizon:g}"
+        ),
     )
     start = time.perf_counter()
     doc = main(cfg)

@@ -20,6 +20,7 @@ _REGISTRY: dict[str, Callable[[], Scenario]] = {
     "pi-actuator": variants.pi_actuator,
     "comm-delay": variants.comm_delay,
     "homogeneous": variants.homogeneous,
+    "backlash-mismatch": variants.backlash_mismatch,
     "large-20": lambda: variants.large(20, LARGE_SEEDS[20]),
     "large-100": lambda: variants.large(100, LARGE_SEEDS[100]),
 }

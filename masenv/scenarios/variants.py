@@ -18,8 +18,13 @@ from masenv.config import (
 from masenv.scenarios.paper import default, identified, paper_agents, paper_graph
 
 __all__ = [
+    "MISMATCH_DRIFT",
+    "MISMATCH_DRIFT_FREQ",
+    "MISMATCH_GAP_FACTOR",
+    "MISMATCH_SLOPE_FACTOR",
     "PI_IDENTIFIED_THRESHOLD_FACTOR",
     "PI_IDENTIFIED_WEIGHT_FACTORS",
+    "backlash_mismatch",
     "comm_delay",
     "homogeneous",
     "large",
@@ -82,6 +87,39 @@ def pi_actuator() -> Scenario:
         dataclasses.replace(identified(a, error=0.0), actuator=ident) for a in agents
     )
     return scn.replace(name="pi-actuator", agents=agents, nominal=nominal_agents)
+
+
+#: True backlash gaps relative to the paper scenario's (the identified ones stay).
+MISMATCH_GAP_FACTOR = 1.6
+#: True actuator slope relative to the paper scenario's.
+MISMATCH_SLOPE_FACTOR = 0.9
+#: Relative amplitude of the slow sinusoidal drift of the true gaps.
+MISMATCH_DRIFT = 0.2
+#: Angular frequency of that drift (rad/s): one cycle per 40 s episode.
+MISMATCH_DRIFT_FREQ = 2 * np.pi / 40.0
+
+
+def backlash_mismatch() -> Scenario:
+    """Worn gears: true gaps 60 % wider than identified, drifting, slope 10 % low.
+
+    The designer's knowledge (``nominal``) is that of the ``default`` scenario, so
+    the paper's approximate inverse is built from gaps that are now far too small
+    (0.85 / 1.6 = 53 % of the mean true gap) and from a wrong slope: the case the
+    paper leaves to future work (online compensation, issue 4).
+    """
+    scn = default()
+    agents = tuple(
+        dataclasses.replace(
+            a,
+            actuator=dataclasses.replace(
+                a.actuator.scaled(MISMATCH_GAP_FACTOR, MISMATCH_SLOPE_FACTOR),
+                gap_drift=MISMATCH_DRIFT,
+                gap_drift_freq=MISMATCH_DRIFT_FREQ,
+            ),
+        )
+        for a in scn.agents
+    )
+    return scn.replace(name="backlash-mismatch", agents=agents)
 
 
 def comm_delay() -> Scenario:

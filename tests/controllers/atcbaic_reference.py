@@ -46,7 +46,7 @@ class RefAgent:
     def __post_init__(self) -> None:
         self.n = self.nominal.order
         self.x_hat = [0.0] * self.n
-        self.q = {i: 0.0 for i in range(1, self.n + 1)}
+        self.q = dict.fromkeys(range(1, self.n + 1), 0.0)
         lags = self.p.regressor_lags
         banks = max(1, len(lags))
         m = self.p.rbf_nodes
@@ -182,7 +182,9 @@ class RefAgent:
         nu = {1: H * self.x_hat[0] - sum_a_yk - b_pin * y_r}
         inv_h = 1 / H if H > 0 else 0.0
         alpha = {
-            1: inv_h * (b_pin * yd_r - F - (p.c + kappa(1)) * nu[1]) - nn[1] - self.k[0] * y_t
+            1: inv_h * (b_pin * yd_r - F - (p.c + kappa(1)) * nu[1])
+            - nn[1]
+            - self.k[0] * y_t
         }
         vs_dot = {}
         for i in range(2, n + 1):
@@ -224,7 +226,9 @@ class RefAgent:
             target, lo, hi = self.q0, p.q_hat_lower * self.q0, p.q_hat_upper * self.q0
         else:
             target, lo, hi = 0.0, -math.inf, math.inf
-        q_new = self.q_hat + dt * p.lr_rho * (-eta[n] * u_rho - p.sigma_rho * (self.q_hat - target))
+        q_new = self.q_hat + dt * p.lr_rho * (
+            -eta[n] * u_rho - p.sigma_rho * (self.q_hat - target)
+        )
         self.q_hat = min(max(q_new, lo), hi)
         if p.compensation:  # (T1.9), (T1.12), (T1.17)
             old = dict(self.q)
@@ -242,7 +246,9 @@ class RefAgent:
         old_x = list(self.x_hat)
         for i in range(1, n + 1):
             drive = old_x[i] if i < n else u_rho
-            self.x_hat[i - 1] = old_x[i - 1] + dt * (drive + nn[i] + self.k[i - 1] * y_t)
+            self.x_hat[i - 1] = old_x[i - 1] + dt * (
+                drive + nn[i] + self.k[i - 1] * y_t
+            )
         for i in range(2, n + 1):
             self.vs[i] += dt * vs_dot[i]
         self.ticks += 1

@@ -54,7 +54,7 @@ def closed_loop(
     core = BatchedCore(scn, num_envs=len(seeds))
     obs = core.reset(seeds=seeds)
     ctrl.reset(len(seeds))
-    steps = int(round(seconds / ctx.dt))
+    steps = round(seconds / ctx.dt)
     b, n = len(seeds), scn.size
     t = np.zeros(steps)
     y = np.zeros((steps, b, n))

@@ -13,6 +13,9 @@ import controllers
 from controllers import ControlContext
 from masenv.config import AgentConfig, Scenario, Sinusoid
 
+#: Packages whose objects the walk descends into (compiled kernels are skipped).
+OWN_PACKAGES = {"controllers", "masenv"}
+
 
 def _reachable(obj: Any, seen: set[int] | None = None) -> list[Any]:
     """Every object reachable from ``obj`` through attributes and containers."""
@@ -29,8 +32,10 @@ def _reachable(obj: Any, seen: set[int] | None = None) -> list[Any]:
         children = list(obj)
     elif dataclasses.is_dataclass(obj):
         children = [getattr(obj, f.name) for f in dataclasses.fields(obj)]
-    elif hasattr(obj, "__dict__"):
-        children = list(vars(obj).values())
+    elif type(obj).__module__.split(".")[0] in OWN_PACKAGES and hasattr(
+        obj, "__dict__"
+    ):
+        children = list(vars(obj).values())  # our own objects (not numba's)
     else:
         children = []
     for child in children:
@@ -159,3 +164,19 @@ def test_pid_params_validation() -> None:
         controllers.PidParams(kp=(1.0, 2.0))
     with pytest.raises(ValueError, match="t_f"):
         controllers.PidParams(t_f=0.0)
+
+
+@pytest.mark.parametrize("name", ["atcbaic", "pid"])
+def test_act_checks_shapes_and_fills_out(name: str) -> None:
+    ctx = ControlContext.from_scenario(design_rate("default"))
+    ctrl = controllers.make(name, ctx)
+    obs = np.zeros((2, 5, ctx.layout.size), dtype=np.float32)
+    with pytest.raises(ValueError, match="reset"):
+        ctrl.act(obs)  # no reset yet
+    ctrl.reset(2)
+    with pytest.raises(ValueError, match="shape"):
+        ctrl.act(obs[:1])
+    out = np.full((2, 5, 1), np.nan)
+    got = ctrl.act(obs, out=out)  # type: ignore[call-arg]
+    assert got is out
+    assert np.isfinite(out).all()

@@ -22,8 +22,12 @@ from controllers.atcbaic import (
     virtual_control_i,
 )
 from controllers.base import BlockLayout
-from controllers.compensator import compensate, inverse_params, inverse_reset
-from controllers.compensator import INV_STATE_SIZE
+from controllers.compensator import (
+    INV_STATE_SIZE,
+    compensate,
+    inverse_params,
+    inverse_reset,
+)
 from controllers.rbf import diagonal_centres, rbf_diagonal, rbf_grid
 from masenv.actuators import backlash_step
 from masenv.config import ActuatorConfig
@@ -100,7 +104,9 @@ def test_command_filter_step_response() -> None:
         out.append(vs)
     t = dt * np.arange(1, 201)
     # Euler: (1 - dt/iota)^k; exact: exp(-t/iota); both within 2.5 % of the step
-    np.testing.assert_allclose(out, 1 - (1 - dt / iota) ** np.arange(1, 201), atol=1e-12)
+    np.testing.assert_allclose(
+        out, 1 - (1 - dt / iota) ** np.arange(1, 201), atol=1e-12
+    )
     np.testing.assert_allclose(out, 1 - np.exp(-t / iota), atol=0.025)
     assert out[-1] == pytest.approx(1.0, abs=1e-8)
 
@@ -175,6 +181,26 @@ def test_rbf_diagonal_against_numpy() -> None:
     np.testing.assert_allclose(psi, want, rtol=1e-14)
 
 
+@given(
+    z=st.lists(st.floats(-40, 40), min_size=8, max_size=8),
+    dim=st.integers(1, 4),
+    with_lag=st.booleans(),
+    nodes=st.integers(1, 13),
+)
+@settings(max_examples=300, deadline=None)
+def test_rbf_diagonal_recurrence_matches_direct_formula(
+    z: list[float], dim: int, with_lag: bool, nodes: int
+) -> None:
+    """The three-exponential recurrence equals node-by-node evaluation everywhere."""
+    c = diagonal_centres(nodes, 5.0)
+    z_now, z_lag = np.array(z[:4]), np.array(z[4:])
+    psi = np.zeros(nodes)
+    rbf_diagonal(psi, z_now, z_lag, dim, c, 1 / 4.0, with_lag)
+    zz = np.concatenate([z_now[:dim], z_lag[:dim]]) if with_lag else z_now[:dim]
+    want = np.exp(-((zz[None, :] - c[:, None]) ** 2).sum(1) / 4.0)
+    np.testing.assert_allclose(psi, want, rtol=1e-9, atol=1e-280)
+
+
 @given(y=st.floats(-5, 5), v=st.floats(-5, 5), a=st.floats(0.1, 3))
 @settings(max_examples=50, deadline=None)
 def test_rbf_grid_against_numpy(y: float, v: float, a: float) -> None:
@@ -194,7 +220,9 @@ def test_block_layout() -> None:
         BlockLayout(("a", "a"), (1, 1))
 
 
-def _run_compensator(act: ActuatorConfig, u_d: np.ndarray, enabled: bool = True) -> np.ndarray:
+def _run_compensator(
+    act: ActuatorConfig, u_d: np.ndarray, enabled: bool = True
+) -> np.ndarray:
     par = inverse_params(act, enabled=enabled, eps_inv=1e-4, eps_p_factor=0.05)
     state = np.zeros(INV_STATE_SIZE)
     inverse_reset(state, par)
@@ -231,8 +259,15 @@ def test_pi_compensator_inverts_identified_pi() -> None:
     u = _run_compensator(act, u_d)
     z = np.zeros(len(act.pi_weights))
     w = [
-        pi_step(z, float(v), act.pi_p0, np.array(act.pi_weights),
-                np.array(act.pi_thresholds), act.pi_center, len(act.pi_weights))
+        pi_step(
+            z,
+            float(v),
+            act.pi_p0,
+            np.array(act.pi_weights),
+            np.array(act.pi_thresholds),
+            act.pi_center,
+            len(act.pi_weights),
+        )
         for v in u
     ]
     np.testing.assert_allclose(w, u_d, atol=1e-12)

@@ -1,9 +1,14 @@
 """The NN observer's error converges on a known linear plant (method-spec 4.3).
 
 Chain of n integrators with the exactly known input gain b, an ideal actuator and
-adaptation switched off: the observer error then obeys
-``e' = (A - k c^T) e`` with all poles at ``-omega_o``, so it must decay like
-``t^(n-1) exp(-omega_o t)``.
+adaptation switched off, discretised like the controller (forward Euler at the
+controller period). The observer models the channel as b w = u_rho, which is exact
+here (q_hat = q0 = 1/b, no saturation), so the error e = x - x_hat obeys exactly
+
+    e(k+1) = (I + dt (A - k c^T)) e(k),
+
+whose eigenvalues are all 1 - dt omega_o: the error decays to zero whatever the
+control does.
 """
 
 from __future__ import annotations
@@ -20,43 +25,36 @@ from masenv.obs import ObsLayout
 DT = 2e-3
 
 
-def _zoh(n: int, b: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact ZOH discretisation of x_i' = x_{i+1}, x_n' = b u (nilpotent A)."""
-    A = np.diag(np.ones(n - 1), 1)
-    phi = np.zeros((n, n))
-    gamma = np.zeros(n)
-    Ak = np.eye(n)
-    e_n = np.zeros(n)
-    e_n[-1] = b
-    for k in range(n + 1):
-        phi += Ak * DT**k / math.factorial(k)
-        gamma += Ak @ e_n * DT ** (k + 1) / math.factorial(k + 1)
-        Ak = Ak @ A
-    return phi, gamma
-
-
 @pytest.mark.parametrize("n", [1, 2, 3, 4])
 def test_observer_error_converges(n: int) -> None:
     b = 3.0
     layout = ObsLayout(max_in_degree=0, message_dim=0)
+    nominal = NominalAgent(
+        kind="ugv", order=n, gain=b, actuator=ActuatorConfig(kind="none")
+    )
     ctx = ControlContext(
-        nominal=(NominalAgent(kind="ugv", order=n, gain=b, actuator=ActuatorConfig(kind="none")),),
+        nominal=(nominal,),
         layout=layout,
         dt=DT,
-        u_max=1e9,  # never saturate: the observer's input model b u = u_rho holds
+        u_max=1e12,  # never saturate: b u = u_rho holds exactly
         message_dim=0,
         message_scale=5.0,
     )
-    params = AtcbaicParams(lr=0.0, lr_L=0.0, lr_rho=0.0, observer_init="measured")
+    params = AtcbaicParams(lr=0.0, lr_L=0.0, lr_rho=0.0)
     ctrl = Atcbaic(ctx, params)
     ctrl.reset(1)
-    phi, gamma = _zoh(n, b)
+    A = np.diag(np.ones(n - 1), 1)
+    k_gain = np.array(params.observer_gains(n))
+    c_out = np.eye(n)[0]
+    M = np.eye(n) + DT * (A - np.outer(k_gain, c_out))
     x = np.zeros(n)
-    x[0] = 0.5
+    x[0] = 0.5  # x_hat(0) = 0: initial error in y
     if n > 1:
-        x[1] = 0.3  # unknown initial velocity: x_hat_2(0) = 0
+        x[1] = 0.3  # and in the unmeasured velocity
+    e_pred = x.copy()
     steps = int(2.5 / DT)
     err = np.zeros((steps, n))
+    pred = np.zeros((steps, n))
     obs = np.zeros((1, 1, layout.size))
     for k in range(steps):
         t = k * DT
@@ -65,16 +63,11 @@ def test_observer_error_converges(n: int) -> None:
         obs[0, 0, layout.Y_REF] = math.sin(t)
         obs[0, 0, layout.YD_REF] = math.cos(t)
         u = ctrl.act(obs)[0, 0, 0] * ctx.u_max
-        x = phi @ x + gamma * u
-        err[k] = x - ctrl.view("x_hat")[0, 0, :n]  # both at t + dt
-    e = np.abs(err).max(axis=1)
-    t = DT * np.arange(1, steps + 1)
-    w = 10.0
-    early = e[t < 0.3].max()
-    assert early > 1e-3  # there was an error to remove
-    # decays at least like the (s + 10)^n envelope, up to Euler/ZOH mismatch
-    late = e[t > 2.0].max()
-    envelope = (1 + w * 2.0) ** (n - 1) * math.exp(-w * 2.0)
-    assert late < 50 * envelope * max(early, 1.0)
-    assert late < 1e-3 * early
-    assert e[-1] < 1e-5
+        x = x + DT * (A @ x + np.eye(n)[-1] * b * u)  # forward Euler plant
+        err[k] = x - ctrl.view("x_hat")[0, 0, :n]
+        e_pred = M @ e_pred
+        pred[k] = e_pred
+    scale = np.abs(pred).max(axis=0)
+    np.testing.assert_allclose(err, pred, atol=1e-7 * scale.max())
+    # and the recursion converges: spectral radius 1 - dt omega_o
+    assert np.abs(err[-1]).max() < 1e-4 * np.abs(err[:50]).max()

@@ -27,11 +27,15 @@ PINNED = {0: 1.0, 3: 0.5}
 WEIGHTS = {(1, 0): 1.0, (2, 1): 0.7, (2, 3): 1.3, (3, 0): 1.0, (3, 2): 2.0}
 
 
-def _context(orders: tuple[int, ...], kinds: tuple[str, ...], md: int) -> ControlContext:
+def _context(
+    orders: tuple[int, ...], kinds: tuple[str, ...], md: int
+) -> ControlContext:
     nominal = []
     for j, (n, kind) in enumerate(zip(orders, kinds, strict=True)):
         act = ActuatorConfig(kind=kind, slope=0.85, gap_right=0.2, gap_left=-0.25)
-        nominal.append(NominalAgent(kind="ugv", order=n, gain=1.0 + 0.7 * j, actuator=act))
+        nominal.append(
+            NominalAgent(kind="ugv", order=n, gain=1.0 + 0.7 * j, actuator=act)
+        )
     layout = ObsLayout(max_in_degree=2, message_dim=md)
     return ControlContext(
         nominal=tuple(nominal),
@@ -75,9 +79,24 @@ CASES: dict[str, tuple[tuple[int, ...], tuple[str, ...], int, dict[str, Any]]] =
     "orders-1-4": ((1, 4, 2, 3), ("none", "pi", "hysteresis", "backlash"), 0, {}),
     "broadcast": ((2, 3, 1, 4), ("backlash",) * 4, 2, {"neighbour": "broadcast"}),
     "nn-with-estimates": ((3, 2, 3, 2), ("backlash",) * 4, 1, {}),
-    "nn-measured": ((3, 2, 3, 2), ("backlash",) * 4, 2, {"consensus_signal": "measured"}),
-    "finite-cover-lags": ((2, 3, 4, 1), ("pi",) * 4, 0, {"regressor_lags": (0.0, 0.1, 0.2)}),
-    "lk": ((2, 3, 3, 2), ("backlash",) * 4, 0, {"regressor_lags": (), "lk_damping": True}),
+    "nn-measured": (
+        (3, 2, 3, 2),
+        ("backlash",) * 4,
+        2,
+        {"consensus_signal": "measured"},
+    ),
+    "finite-cover-lags": (
+        (2, 3, 4, 1),
+        ("pi",) * 4,
+        0,
+        {"regressor_lags": (0.0, 0.1, 0.2)},
+    ),
+    "lk": (
+        (2, 3, 3, 2),
+        ("backlash",) * 4,
+        0,
+        {"regressor_lags": (), "lk_damping": True},
+    ),
     "dsc": ((2, 3, 3, 4), ("backlash",) * 4, 0, {"compensation": False}),
     "nocomp-literal-q": (
         (2, 3, 3, 2),
@@ -85,7 +104,12 @@ CASES: dict[str, tuple[tuple[int, ...], tuple[str, ...], int, dict[str, Any]]] =
         0,
         {"backlash_compensation": False, "q_hat_safeguards": False},
     ),
-    "measured-init": ((2, 3, 1, 2), ("backlash",) * 4, 0, {"observer_init": "measured"}),
+    "measured-init": (
+        (2, 3, 1, 2),
+        ("backlash",) * 4,
+        0,
+        {"observer_init": "measured"},
+    ),
 }
 
 
@@ -96,14 +120,14 @@ def test_kernel_matches_reference(case: str) -> None:
     params = AtcbaicParams(**options)
     ctrl = Atcbaic(ctx, params)
     ctrl.reset(1)
-    refs = [
-        RefAgent(nom, params, DT, U_MAX, SCALE, ctx.layout) for nom in ctx.nominal
-    ]
+    refs = [RefAgent(nom, params, DT, U_MAX, SCALE, ctx.layout) for nom in ctx.nominal]
     for k in range(400):
         obs = _obs(ctx.layout, k * DT, first=k == 0)
         got = ctrl.act(obs)
         want = np.array([r.tick(obs[0, j]) for j, r in enumerate(refs)])
-        np.testing.assert_allclose(got[0], want, rtol=1e-7, atol=1e-10, err_msg=f"tick {k}")
+        np.testing.assert_allclose(
+            got[0], want, rtol=1e-7, atol=1e-10, err_msg=f"tick {k}"
+        )
         for j, r in enumerate(refs):
             n = r.n
             np.testing.assert_allclose(
