@@ -228,8 +228,13 @@ class AtcbaicParams:
         ``ctx.message_dim >= 1``. Until a neighbour's first packet arrives
         (all-zero message) its :math:`y_k` is used.
     observer_init : {"zero", "measured"}
-        ``zero``: :math:`\\hat x(0) = 0` (4.5). ``measured``:
-        :math:`\\hat x_1(0) = y(0)`, the rest 0.
+        ``measured`` (default): :math:`\\hat x_1(0) = y(0)`, the rest 0 -- the
+        only measured state starts at its measurement. ``zero``:
+        :math:`\\hat x(0) = 0` as in method-spec 4.5 (paper-literal reading); on
+        ``default`` it makes the initial observer error as large as y(0), which the
+        high-gain chain turns into a 7 m overshoot and ~3 s of bang-bang
+        saturation, for no steady-state gain (measured over 3 seeds: RMS within
+        +-10 %, saturated share 4.7 % vs 0.2 %).
     """
 
     c: float = 4.0
@@ -263,7 +268,7 @@ class AtcbaicParams:
     lk_eps: float = 0.5
     lk_tau_dot_max: float = 0.0
     lk_kappa_max: float = 10.0
-    observer_init: str = "zero"
+    observer_init: str = "measured"
     consensus_signal: str = "auto"
 
     def __post_init__(self) -> None:

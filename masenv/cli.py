@@ -19,6 +19,7 @@ This is the only module of the package that prints.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 import time
@@ -216,6 +217,10 @@ def _add_speed(sub: SubParsers) -> None:
 
 def _run_speed(args: argparse.Namespace) -> int:
     from masenv.speed import BenchSettings, format_markdown, run_speed
+
+    # closed-loop controller cases live in train/ (they need the controllers)
+    with contextlib.suppress(ImportError):
+        import train.speed_cases  # noqa: F401
 
     settings = BenchSettings(
         repeats=args.repeats,

@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from typing import Any
 
+import numba
 import numpy as np
 
 from masenv import kernels as K
@@ -36,6 +37,10 @@ class BatchedCore:
         Validated scenario (see :mod:`masenv.scenarios`).
     num_envs : int
         Batch size B.
+    threads : int, optional
+        Spread the envs of :meth:`step` over this many numba threads (``prange``).
+        Results are bit-identical for any value; default 1 (serial). Worth it
+        only for large batches (B >= 256): thread start-up costs ~10 us a step.
 
     Attributes
     ----------
@@ -45,9 +50,12 @@ class BatchedCore:
         Last observations (a fresh copy is returned by :meth:`step`).
     """
 
-    def __init__(self, scenario: Scenario, num_envs: int = 1) -> None:
+    def __init__(self, scenario: Scenario, num_envs: int = 1, threads: int = 1) -> None:
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be an int >= 1, got {num_envs!r}")
+        if not isinstance(threads, int) or threads < 1:
+            raise ValueError(f"threads must be an int >= 1, got {threads!r}")
+        self.threads = threads
         self.scenario = scenario
         self.num_envs = num_envs
         self.layout = ObsLayout.for_scenario(scenario)
@@ -333,7 +341,12 @@ class BatchedCore:
             raise RuntimeError("BatchedCore.step called before reset of every env")
         p = self.p
         acts = np.ascontiguousarray(actions, dtype=np.float64)
-        self.tick = K.core_step(
+        kernel = K.core_step
+        if self.threads > 1:
+            max_threads = int(getattr(numba.config, "NUMBA_NUM_THREADS", 1))
+            numba.set_num_threads(min(self.threads, max_threads))
+            kernel = K.core_step_parallel
+        self.tick = kernel(
             self.tick,
             self.scenario.sim.substeps,
             p.sp,

@@ -53,10 +53,11 @@ References
 from __future__ import annotations
 
 import math
+import types
 from collections.abc import Callable
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 from masenv.actuators import backlash_step, hysteresis_step, pi_step
 from masenv.leader import leader_eval
@@ -661,8 +662,7 @@ def reward(
 
 
 # ---------------------------------------------------------------------- env step
-@njit(cache=True)
-def core_step(
+def _core_step(
     tick: int,
     n_sub: int,
     sp: np.ndarray,
@@ -699,17 +699,20 @@ def core_step(
     """One environment step (``n_sub`` plant steps) for every env; returns new tick.
 
     ``actions`` (B, N, 1 + m) in [-1, 1]: command fraction of u_max, then message.
-    Diverged envs are frozen (their state stays at the last finite values).
+    Diverged envs are frozen (their state stays at the last finite values). Envs
+    are independent (own state, own random stream), so :func:`core_step` and
+    :func:`core_step_parallel` give bit-identical results.
     """
     n_agents = si[SI_N]
     md = si[SI_MD]
     umax = sp[SP_UMAX]
-    scratch = np.zeros((10, max(si[SI_NMAX], 1)))
-    tf_pre = np.zeros(max(tf.shape[0], 1))
-    xnew = np.zeros((n_agents, max(si[SI_NMAX], 1)))
-    for b in range(x.shape[0]):
+    n_state = max(si[SI_NMAX], 1)
+    for b in prange(x.shape[0]):
         if ev[b, EV_DIVERGED] != 0:
             continue
+        scratch = np.zeros((10, n_state))  # per env: private to its thread
+        tf_pre = np.zeros(max(tf.shape[0], 1))
+        xnew = np.zeros((n_agents, n_state))
         for j in range(n_agents):
             ag[b, j, AG_ULAST] = ag[b, j, AG_U]
             ag[b, j, AG_U] = actions[b, j, 0] * umax
@@ -767,7 +770,21 @@ def core_step(
     return tick + n_sub
 
 
-@njit(cache=True)
+#: Serial env step (``prange`` runs as ``range`` without ``parallel=True``).
+core_step = njit(cache=True)(_core_step)
+#: The same with the envs spread over numba's threads. A renamed copy of the Python
+#: function, so that its numba cache entries do not collide with the serial ones.
+_core_step_parallel = types.FunctionType(
+    _core_step.__code__.replace(co_name="_core_step_parallel"), globals()
+)
+_core_step_parallel.__qualname__ = "_core_step_parallel"
+core_step_parallel = njit(cache=True, parallel=True)(_core_step_parallel)
+
+
+# not cached: numba's cache index cannot pickle the types of dispatcher arguments
+# once the dispatcher of an earlier process is gone ("underlying object has
+# vanished"); compiling this small loop costs ~1 s per process and controller.
+@njit(cache=False)
 def closed_loop(
     kernel: Callable[..., None],  # dispatcher: kernel(obs, out, state, ticks, par, cfg)
     n_steps: int,

@@ -71,6 +71,8 @@ GOLDEN_SEEDS = (0,)
 #: Initial-state jitter (std, state units) the benchmark adds per seed so that seeds
 #: differ; the scenario itself starts from the method-spec table values.
 BENCH_X0_STD = 0.05
+#: Length of the steady-state zoom of the command / actuator-output panel (s).
+ZOOM_SECONDS = 8.0
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -374,7 +376,8 @@ def write_figures(
     names = [doc["agents"][a] for a in doc["agents"]]
     paths = []
     for ctrl, ro in rolls.items():
-        fig, axes = plt.subplots(3, 1, figsize=(9, 9), sharex=True)
+        fig, axes = plt.subplots(3, 1, figsize=(9, 9))
+        axes[1].sharex(axes[0])
         axes[0].plot(ro.t, ro.y_ref, "k--", lw=1.5, label="leader $y_r$")
         for j, nm in enumerate(names):
             axes[0].plot(ro.t, ro.y[0, :, j], lw=1, label=nm)
@@ -389,10 +392,11 @@ def write_figures(
             axes[1].set_ylim(-3 * lim, 3 * lim)
         # show the agent where the actuator nonlinearity bites hardest
         j = int(np.nanargmax(np.nanmean(np.abs(ro.u[0] - ro.w[0]), axis=0)))
-        axes[2].plot(ro.t, ro.u[0, :, j], lw=0.8, label=f"command u ({names[j]})")
-        axes[2].plot(
-            ro.t, ro.w[0, :, j], lw=0.8, label=f"actuator output w ({names[j]})"
-        )
+        zoom = ro.t >= ro.t[-1] - ZOOM_SECONDS  # steady state: the gap is visible
+        for sig, label in ((ro.u, "command u"), (ro.w, "actuator output w")):
+            axes[2].plot(
+                ro.t[zoom], sig[0, zoom, j], lw=0.9, label=f"{label} ({names[j]})"
+            )
         axes[2].set_ylabel("u, w")
         axes[2].set_xlabel("t (s)")
         axes[2].legend(fontsize=8)

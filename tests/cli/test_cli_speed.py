@@ -37,7 +37,7 @@ def test_speed_cli_reports_all_four_cases(
     assert main(["speed", *TINY, "--json", str(path)]) == 0
     out = capsys.readouterr().out
     result = json.loads(path.read_text())
-    assert tuple(result["cases"]) == DEFAULT_CASES
+    assert tuple(result["cases"])[: len(DEFAULT_CASES)] == DEFAULT_CASES
     for key, case in result["cases"].items():
         assert case["status"] == "ok", (key, case.get("reason"))
         assert len(case["rates"]) == 1
@@ -51,16 +51,13 @@ def test_speed_cli_reports_all_four_cases(
     mem = result["memory"]
     assert mem["steps"] == 50
     assert mem["tracemalloc_peak_kib"]["10x"] > 0
-    keys = [t["key"] for t in result["targets"]]
-    assert keys == [
-        "parallel_env_rate",
-        "parallel_env_vs_mpe2",
-        "batched_rate",
-        "memory_flat",
-    ]
-    for tgt in result["targets"]:
-        assert isinstance(tgt["passed"], bool)
-        assert ("PASS" if tgt["passed"] else "MISS") in out
+    targets = {t["key"]: t for t in result["targets"]}
+    core_targets = ["parallel_env_rate", "parallel_env_vs_mpe2", "batched_rate"]
+    assert [k for k in targets if k in core_targets] == core_targets
+    assert list(targets)[-1] == "memory_flat"
+    for key in [*core_targets, "memory_flat"]:
+        assert isinstance(targets[key]["passed"], bool)
+        assert ("PASS" if targets[key]["passed"] else "MISS") in out
     assert "| case | env-steps/s (median) |" in out
 
 

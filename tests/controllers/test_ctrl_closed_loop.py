@@ -1,7 +1,7 @@
 """Closed-loop behaviour of ATCBAIC and the baselines on the simulator core.
 
-Fast tests run a few simulated seconds over a batch of 3 seeds; the full-horizon
-versions are marked ``slow``. The controllers run at their design rate
+Short tests run a few simulated seconds over a batch of 3 seeds; the full-horizon
+versions run the 40 s episode (about a second each in the fused loop). The controllers run at their design rate
 (``sim.substeps = 1``: one 2 ms plant step per controller tick).
 """
 
@@ -35,7 +35,6 @@ def test_atcbaic_bounded_fast(scenario: str) -> None:
     _assert_healthy(tr)
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("scenario", BOUNDED_SCENARIOS)
 def test_atcbaic_bounded_full_horizon(scenario: str) -> None:
     scn = design_rate(scenario)
@@ -79,7 +78,6 @@ def test_broadcast_mode_closed_loop() -> None:
     np.testing.assert_allclose(msg, tr.y[-1], atol=0.05)
 
 
-@pytest.mark.slow
 def test_broadcast_beats_nn_on_default() -> None:
     """Method-spec 7: exact neighbour velocities track better than the grid NN."""
     scn = design_rate("default", message_dim=2)
@@ -89,7 +87,6 @@ def test_broadcast_beats_nn_on_default() -> None:
     assert bc.rms(half)[0, 1:].mean() < 0.6 * nn.rms(half)[0, 1:].mean()
 
 
-@pytest.mark.slow
 def test_compensation_beats_no_compensation_on_default() -> None:
     scn = design_rate("default")
     seeds = [0]
@@ -99,7 +96,6 @@ def test_compensation_beats_no_compensation_on_default() -> None:
     assert np.all(comp < nocomp)
 
 
-@pytest.mark.slow
 def test_pid_is_much_worse_than_atcbaic() -> None:
     scn = design_rate("default")
     half = scn.sim.horizon / 2

@@ -40,7 +40,7 @@ def test_observer_error_converges(n: int) -> None:
         message_dim=0,
         message_scale=5.0,
     )
-    params = AtcbaicParams(lr=0.0, lr_L=0.0, lr_rho=0.0)
+    params = AtcbaicParams(lr=0.0, lr_L=0.0, lr_rho=0.0, observer_init="zero")
     ctrl = Atcbaic(ctx, params)
     ctrl.reset(1)
     A = np.diag(np.ones(n - 1), 1)
