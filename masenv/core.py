@@ -81,6 +81,14 @@ class BatchedCore:
         self.obs = np.zeros((b, n_agents, self.layout.size), dtype=np.float32)
         self.rew = np.zeros((b, n_agents))
         self.tick = ring  # global plant tick; starts past one ring so slots are >= 0
+        # every kernel argument after (tick, n_sub), in kernel order; the arrays are
+        # only ever modified in place, so the tuple stays valid
+        self._arrays = (
+            *(p.sp, p.si, p.ap, p.ai, p.api, p.tf, p.ti, p.ptr, p.dist_idx),
+            *(p.nb_i, p.nb_w, p.edge_i, p.lc, p.mk),
+            *(self.x, self.hist, self.ag, self.dly, self.piz, self.msg, self.ev),
+            *(self.key, self.dist, self.send, self.edge, self.arrive, self.recv),
+        )
         self.generators: list[np.random.Generator | None] = [None] * b
         self._needs_reset = np.ones(b, dtype=bool)
 
@@ -273,38 +281,11 @@ class BatchedCore:
         rec = {k: np.zeros((rows, b, n)) for k in ("y", "u", "w")}
         rew_sum = np.zeros((b, n))
         actions = np.zeros((b, n, self.action_dim))
-        p = self.p
         self.tick = K.closed_loop(
             controller.kernel,
             n_steps,
             self.tick,
-            p.sp,
-            p.si,
-            p.ap,
-            p.ai,
-            p.api,
-            p.tf,
-            p.ti,
-            p.ptr,
-            p.dist_idx,
-            p.nb_i,
-            p.nb_w,
-            p.edge_i,
-            p.lc,
-            p.mk,
-            self.x,
-            self.hist,
-            self.ag,
-            self.dly,
-            self.piz,
-            self.msg,
-            self.ev,
-            self.key,
-            self.dist,
-            self.send,
-            self.edge,
-            self.arrive,
-            self.recv,
+            *self._arrays,
             self.obs,
             self.rew,
             controller.state,
@@ -339,7 +320,6 @@ class BatchedCore:
         """
         if self._needs_reset.any():
             raise RuntimeError("BatchedCore.step called before reset of every env")
-        p = self.p
         acts = np.ascontiguousarray(actions, dtype=np.float64)
         kernel = K.core_step
         if self.threads > 1:
@@ -349,33 +329,7 @@ class BatchedCore:
         self.tick = kernel(
             self.tick,
             self.scenario.sim.substeps,
-            p.sp,
-            p.si,
-            p.ap,
-            p.ai,
-            p.api,
-            p.tf,
-            p.ti,
-            p.ptr,
-            p.dist_idx,
-            p.nb_i,
-            p.nb_w,
-            p.edge_i,
-            p.lc,
-            p.mk,
-            self.x,
-            self.hist,
-            self.ag,
-            self.dly,
-            self.piz,
-            self.msg,
-            self.ev,
-            self.key,
-            self.dist,
-            self.send,
-            self.edge,
-            self.arrive,
-            self.recv,
+            *self._arrays,
             acts,
             self.obs,
             self.rew,
