@@ -211,6 +211,13 @@ def _add_speed(sub: SubParsers) -> None:
         default=1000,
         help="episode length L of the memory check (0 skips it)",
     )
+    p.add_argument(
+        "--ppo",
+        action="store_true",
+        help="run the PPO cases instead: end-to-end PPO fps with ATCBAIC in the loop "
+        "(residual env) next to a zero-cost env, SB3 defaults and n_envs=8 (needs "
+        "the rl extra; ~1 min per repeat, use --repeats 2)",
+    )
     p.add_argument("--json", default=None, help="also write the results as JSON")
     p.set_defaults(handler=_run_speed)
 
@@ -222,13 +229,18 @@ def _run_speed(args: argparse.Namespace) -> int:
     with contextlib.suppress(ImportError):
         import train.speed_cases  # noqa: F401
 
+    from masenv.speed import PPO_CASES
+
+    cases = args.cases
+    if args.ppo:
+        cases = (*(cases or ()), *PPO_CASES)
     settings = BenchSettings(
         repeats=args.repeats,
         seconds=args.seconds,
         batch=args.batch,
         scenario=args.scenario,
         memory_steps=args.memory_steps,
-        cases=args.cases,
+        cases=cases,
     )
     result = run_speed(settings)
     print(format_markdown(result))
@@ -270,7 +282,7 @@ def _add_train(sub: SubParsers) -> None:
         "policy/ (loadable bundle), checkpoints/, logs/ (CSV, TensorBoard), "
         "eval.csv and result.json into --out. Needs the 'rl' extra.",
     )
-    from train.train import add_arguments  # imports torch and SB3: only here
+    from train.config import add_arguments  # no torch: the handler imports SB3
 
     add_arguments(p)
     p.set_defaults(handler=_run_train)

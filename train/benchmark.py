@@ -58,6 +58,10 @@ METRICS = (
 )
 #: Controllers compared by default (issue 3 section 4).
 DEFAULT_CONTROLLERS = ("atcbaic", "atcbaic-nocomp", "lk", "dsc", "pid")
+#: Rows filled by learned policies (issue 4), loaded from :data:`MODELS_DIR`.
+LEARNED = ("ppo", "ppo-residual")
+#: Shipped trained policies: ``models/<scenario>/<kind>/``.
+MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 #: Golden-metrics file guarded by tests/regression (regenerated only explicitly).
 GOLDEN_PATH = (
     Path(__file__).resolve().parent.parent
@@ -89,6 +93,7 @@ class BenchConfig:
     progress: bool = True
     figures: bool = True
     controller_options: dict[str, dict[str, Any]] = field(default_factory=dict)
+    policies: dict[str, str] = field(default_factory=dict)
     command: str = ""
 
     def __post_init__(self) -> None:
@@ -187,6 +192,44 @@ def evaluate(
     return out
 
 
+def policy_path(scenario: str, kind: str) -> Path:
+    """Where the shipped policy of ``kind`` for ``scenario`` lives."""
+    return MODELS_DIR / scenario / kind
+
+
+def available_learned(scenario: str) -> tuple[str, ...]:
+    """Learned rows with a shipped policy for ``scenario`` (and the rl extra)."""
+    try:
+        import stable_baselines3  # noqa: F401
+    except ImportError:
+        return ()
+    return tuple(k for k in LEARNED if policy_path(scenario, k).exists())
+
+
+def _learned_rollout(
+    cfg: BenchConfig, kind: str, bar: Callable[[int], None]
+) -> Rollout:
+    from agents.ppo import LearnedPolicy, rollout_learned
+
+    path = Path(cfg.policies.get(kind, policy_path(cfg.scenario, kind)))
+    if not path.exists():
+        raise ValueError(
+            f"no trained {kind} policy at {path} (train one: masenv train)"
+        )
+    pol = LearnedPolicy.load(path)
+    if pol.kind != kind:
+        raise ValueError(f"{path} holds a {pol.kind!r} policy, not {kind!r}")
+    period = pol.period or 1
+    return rollout_learned(
+        pol,
+        cfg.scenario,
+        cfg.seeds,
+        cfg.horizon,
+        x0_std=cfg.x0_std,
+        progress=lambda n: bar(n * period),
+    )
+
+
 def _stats(values: np.ndarray) -> dict[str, Any]:
     finite = values[np.isfinite(values)]
     return {
@@ -201,7 +244,10 @@ def claims(per: dict[str, dict[str, np.ndarray]]) -> dict[str, float]:
 
     * ``rms_improvement_vs_nocomp``: 1 - RMS(atcbaic)/RMS(atcbaic-nocomp) (paper: 50 %);
     * ``phase_lag_reduction_vs_pid``: 1 - |lag(atcbaic)|/|lag(pid)| (paper: 20 %);
-    * ``rms_ratio_dsc_vs_atcbaic``: RMS(dsc)/RMS(atcbaic) at equal filter constant.
+    * ``rms_ratio_dsc_vs_atcbaic``: RMS(dsc)/RMS(atcbaic) at equal filter constant;
+    * ``rms_improvement_<learned>_vs_atcbaic``: 1 - mean RMS / mean RMS(atcbaic)
+      (issue 4 target for the residual: >= 30 % on backlash-mismatch), and
+      ``tv_ratio_<learned>_vs_atcbaic``: mean TV(u) / mean TV(u) of atcbaic.
     """
 
     def agent_means(name: str, metric: str) -> np.ndarray:
@@ -222,6 +268,16 @@ def claims(per: dict[str, dict[str, np.ndarray]]) -> dict[str, float]:
     if "atcbaic" in per and "dsc" in per:
         ratio = agent_means("dsc", "rms") / agent_means("atcbaic", "rms")
         out["rms_ratio_dsc_vs_atcbaic"] = float(np.nanmean(ratio))
+    for kind in LEARNED:
+        if "atcbaic" in per and kind in per:
+            key = kind.replace("-", "_")
+            base_rms = float(np.nanmean(agent_means("atcbaic", "rms")))
+            out[f"rms_improvement_{key}_vs_atcbaic"] = (
+                1.0 - float(np.nanmean(agent_means(kind, "rms"))) / base_rms
+            )
+            out[f"tv_ratio_{key}_vs_atcbaic"] = float(
+                np.nanmean(agent_means(kind, "u_tv"))
+            ) / float(np.nanmean(agent_means("atcbaic", "u_tv")))
     return out
 
 
@@ -272,9 +328,12 @@ def run(cfg: BenchConfig) -> tuple[dict[str, Any], dict[str, Rollout]]:
     }
     for name in cfg.controllers:
         bar.describe(name)
-        opts = cfg.controller_options.get(name, {})
-        policy = ScriptedPolicy(controllers.make(name, ctx, **opts))
-        ro = rollout(scn, policy, cfg.seeds, bar)
+        if name in LEARNED:
+            ro = _learned_rollout(cfg, name, bar)
+        else:
+            opts = cfg.controller_options.get(name, {})
+            policy = ScriptedPolicy(controllers.make(name, ctx, **opts))
+            ro = rollout(scn, policy, cfg.seeds, bar)
         rolls[name] = ro
         per[name] = evaluate(scn, ro, window)
         doc["controllers"][name] = {
@@ -345,6 +404,15 @@ def claim_lines(doc: dict[str, Any]) -> list[str]:
             f"{100 * c['phase_lag_reduction_vs_pid']:.1f} % "
             "(paper: 20 %)"
         )
+    for kind in LEARNED:
+        key = kind.replace("-", "_")
+        if f"rms_improvement_{key}_vs_atcbaic" in c:
+            ratio = 1.0 - c[f"rms_improvement_{key}_vs_atcbaic"]
+            out.append(
+                f"{kind} vs atcbaic: mean RMS x{ratio:.3g} "
+                f"(improvement {100 * (1 - ratio):.1f} %), "
+                f"TV(u) x{c[f'tv_ratio_{key}_vs_atcbaic']:.2f}"
+            )
     if "rms_ratio_dsc_vs_atcbaic" in c:
         out.append(
             "RMS(dsc) / RMS(atcbaic) at equal filter constant: "
@@ -463,7 +531,20 @@ def parse_seeds(text: str) -> tuple[int, ...]:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """CLI arguments of ``masenv bench``."""
     parser.add_argument("--scenario", default="default")
-    parser.add_argument("--controllers", default=",".join(DEFAULT_CONTROLLERS))
+    parser.add_argument(
+        "--controllers",
+        default=None,
+        help="comma list (default: the five scripted controllers, plus ppo and "
+        "ppo-residual where a trained policy ships for the scenario)",
+    )
+    parser.add_argument(
+        "--policy",
+        action="append",
+        default=[],
+        metavar="PATH",
+        help="trained policy bundle for the ppo / ppo-residual row (its kind decides "
+        "the row; repeatable)",
+    )
     parser.add_argument(
         "--seeds", default="5", help="count K (seeds 0..K-1), list a,b,c or range a-b"
     )
@@ -484,9 +565,15 @@ def cli(args: argparse.Namespace) -> int:
         write_golden()
         print(f"wrote {GOLDEN_PATH}")
         return 0
+    policies = _policy_args(args.policy)
+    names = args.controllers
+    if names is None:
+        learned = sorted(set(available_learned(args.scenario)) | set(policies))
+        names = ",".join((*DEFAULT_CONTROLLERS, *learned))
     cfg = BenchConfig(
         scenario=args.scenario,
-        controllers=tuple(c for c in args.controllers.split(",") if c),
+        controllers=tuple(c for c in names.split(",") if c),
+        policies=policies,
         seeds=parse_seeds(args.seeds),
         horizon=args.horizon,
         out=args.out,
@@ -494,7 +581,8 @@ def cli(args: argparse.Namespace) -> int:
         progress=not args.no_progress,
         command=(
             f"masenv bench --scenario {args.scenario} --controllers "
-            f"{args.controllers} --seeds {args.seeds} --horizon {args.horizon:g}"
+            f"{names} --seeds {args.seeds} --horizon {args.horizon:g}"
+            + "".join(f" --policy {p}" for p in args.policy)
         ),
     )
     start = time.perf_counter()
@@ -509,6 +597,21 @@ def cli(args: argparse.Namespace) -> int:
         f"{time.perf_counter() - start:.1f} s; results in {cfg.out}/"
     )
     return 0
+
+
+def _policy_args(paths: Sequence[str]) -> dict[str, str]:
+    """Map ``--policy`` paths to their rows by the kind stored in each bundle."""
+    out: dict[str, str] = {}
+    for path in paths:
+        from agents.ppo import LearnedPolicy
+
+        kind = LearnedPolicy.load(path).kind
+        if kind in out:
+            raise ValueError(
+                f"--policy: two {kind} policies given ({out[kind]}, {path})"
+            )
+        out[kind] = path
+    return out
 
 
 def golden_document() -> dict[str, Any]:

@@ -1,8 +1,8 @@
 """Closed-loop behaviour of ATCBAIC and the baselines on the simulator core.
 
 Short tests run a few simulated seconds over a batch of 3 seeds; the full-horizon
-versions run the 40 s episode (about a second each in the fused loop). The controllers run at their design rate
-(``sim.substeps = 1``: one 2 ms plant step per controller tick).
+versions run the 40 s episode (about a second each). The controllers run at their
+design rate (``sim.substeps = 1``: one 2 ms plant step per controller tick).
 """
 
 from __future__ import annotations

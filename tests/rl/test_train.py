@@ -1,0 +1,152 @@
+"""``masenv train``: end-to-end runs, artefacts, determinism, config overrides."""
+
+from __future__ import annotations
+
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from agents import LearnedPolicy
+from masenv.cli import main as cli_main
+from train.config import (
+    PPOConfig,
+    TrainConfig,
+    apply_overrides,
+    config_from_dict,
+    config_to_dict,
+    parse_override,
+)
+from train.train import main
+
+#: A tiny run: 1.5 s episodes (residual engaged after 0.5 s), 2 copies, 32-step
+#: rollouts of 10 sub-envs -> 320 timesteps per rollout, 7 rollouts.
+TINY = [
+    ("scenario", "backlash-mismatch"),
+    ("timesteps", 2000),
+    ("n_envs", 2),
+    ("horizon", 1.5),
+    ("eval_freq", 640),
+    ("eval_horizon", 1.5),
+    ("eval_seeds", (100, 101)),
+    ("checkpoint_freq", 960),
+    ("progress_bar", False),
+    ("ppo.n_steps", 32),
+    ("ppo.batch_size", 64),
+    ("ppo.n_epochs", 2),
+    ("residual.engage_time", 0.5),
+    ("residual.beta", 2.0),
+]
+
+
+def tiny_config(tmp_path, name: str, kind: str = "residual") -> TrainConfig:
+    return apply_overrides(
+        TrainConfig(kind=kind), [*TINY, ("out", str(tmp_path / name))]
+    )
+
+
+def test_train_end_to_end_writes_every_artefact(tmp_path) -> None:
+    cfg = tiny_config(tmp_path, "run")
+    res = main(cfg)
+    out = tmp_path / "run"
+    assert res.timesteps == 2240  # rounded up to whole rollouts
+    written = json.loads((out / "config.json").read_text())
+    assert written["ppo"]["log_std_init"] == -2.5  # resolved kind default
+    assert written["ppo"]["critic_warmup_rollouts"] == 2
+    assert config_from_dict(written) == cfg.resolved()
+    rows = list(csv.DictReader((out / "logs" / "progress.csv").open()))
+    evals = [r for r in rows if r.get("eval/rms_mean")]
+    assert len(evals) >= 3
+    assert {"eval/rms_follower_0", "eval/u_tv_mean"} <= set(rows[0])
+    assert any(
+        p.name.startswith("events.out.tfevents") for p in (out / "logs").iterdir()
+    )
+    assert {p.name for p in (out / "checkpoints").iterdir()} == {
+        "step_960",
+        "step_1920",
+    }
+    history = list(csv.DictReader((out / "eval.csv").open()))
+    assert len(history) == len(res.history) >= 4
+    assert history[0]["timesteps"] == "0"
+    policy = LearnedPolicy.load(out / "policy")
+    assert policy.kind == "ppo-residual"
+    assert policy.info["git_commit"] is None or len(policy.info["git_commit"]) == 40
+    assert policy.train_config["period"] == 10
+    summary = json.loads((out / "result.json").read_text())
+    assert summary["timesteps"] == 2240
+    assert summary["best"]["rms_mean"] > 0
+    # critic warm-up: the first two updates leave the actor at exactly zero
+    frozen = [r["train/actor_frozen"] for r in rows if r.get("train/actor_frozen")]
+    assert frozen[:2] == ["1", "1"]
+    assert frozen[2] == "0"
+    pytest.importorskip("matplotlib")
+    png = tmp_path / "curve.png"
+    assert cli_main(["train", "curve", "--runs", str(out), "--out", str(png)]) == 0
+    assert png.stat().st_size > 1000
+    ckpt = LearnedPolicy.load(out / "checkpoints" / "step_960")
+    obs = np.zeros((1, 5, ckpt.obs_mean.shape[0]))
+    assert np.array_equal(ckpt.act(obs), ckpt.act(obs))
+
+
+def test_same_seed_same_model(tmp_path) -> None:
+    a = main(tiny_config(tmp_path, "a"))
+    b = main(tiny_config(tmp_path, "b"))
+    pa = LearnedPolicy.load(a.out / "last").model.policy.state_dict()
+    pb = LearnedPolicy.load(b.out / "last").model.policy.state_dict()
+    assert pa.keys() == pb.keys()
+    assert all(torch.equal(pa[k], pb[k]) for k in pa)
+    assert [h["rms_mean"] for h in a.history] == [h["rms_mean"] for h in b.history]
+    other = apply_overrides(tiny_config(tmp_path, "c"), [("seed", 1)])
+    pc = LearnedPolicy.load(main(other).out / "last").model.policy.state_dict()
+    assert not all(torch.equal(pa[k], pc[k]) for k in pa)
+
+
+def test_cli_train_ppo_from_scratch(tmp_path, capsys) -> None:
+    out = tmp_path / "cli"
+    args = ["train", "ppo", "--scenario", "default", "--timesteps", "600"]
+    args += ["--seed", "3", "--n-envs", "2", "--horizon", "0.6", "--out", str(out)]
+    args += ["--no-progress", "--set", "ppo.n_steps=32", "--set", "ppo.batch_size=64"]
+    args += ["--set", "eval_horizon=0.6", "--set", "eval_freq=0"]
+    args += ["--set", "checkpoint_freq=0", "--set", "tensorboard=false"]
+    assert cli_main(args) == 0
+    text = capsys.readouterr().out
+    assert "masenv train ppo on default" in text
+    cfg = json.loads((out / "config.json").read_text())
+    assert cfg["kind"] == "ppo"
+    assert cfg["seed"] == 3
+    assert cfg["ppo"]["log_std_init"] == 0.0
+    assert LearnedPolicy.load(out / "policy").kind == "ppo"
+    assert cli_main(["train", "ppo", "--set", "ppo.no_such=1"]) == 2
+    assert "unknown config field" in capsys.readouterr().err
+
+
+def test_overrides_are_typed_and_validated() -> None:
+    assert parse_override("ppo.learning_rate=1e-4") == ("ppo.learning_rate", 1e-4)
+    assert parse_override("progress_bar=false") == ("progress_bar", False)
+    assert parse_override("residual.base=pid") == ("residual.base", "pid")
+    cfg = apply_overrides(
+        TrainConfig(),
+        [
+            parse_override("ppo.net_arch=[32, 32]"),
+            parse_override("residual.beta=(1, 2, 3, 4, 5)"),
+            parse_override("residual.beta_floor=1"),
+            parse_override("eval_seeds=7,8"),
+            parse_override("ppo.target_kl=none"),
+        ],
+    )
+    assert cfg.ppo.net_arch == (32, 32)
+    assert cfg.residual.beta == (1.0, 2.0, 3.0, 4.0, 5.0)
+    assert isinstance(cfg.residual.beta_floor, float)
+    assert cfg.eval_seeds == (7, 8)
+    assert cfg.ppo.target_kl is None
+    assert config_from_dict(config_to_dict(cfg)) == cfg
+    with pytest.raises(TypeError, match="unknown config field"):
+        apply_overrides(TrainConfig(), [("ppo.lr", 1.0)])
+    with pytest.raises(ValueError, match="n_steps"):
+        apply_overrides(TrainConfig(), [("ppo.n_steps", 1.5)])
+    with pytest.raises(ValueError, match="gamma"):
+        PPOConfig(gamma=1.5)
+    with pytest.raises(ValueError, match="scenario"):
+        TrainConfig(scenario="nope")
