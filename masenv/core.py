@@ -104,6 +104,15 @@ class BatchedCore:
         return 1 + self.scenario.comm.message_dim
 
     @property
+    def max_steps(self) -> int:
+        """The scenario horizon in env steps."""
+        return self.scenario.sim.max_steps
+
+    def observation_bounds(self) -> tuple[FloatArray, FloatArray]:
+        """Finite bounds of every per-agent observation entry (:class:`ObsLayout`)."""
+        return self.layout.bounds(self.scenario)
+
+    @property
     def t(self) -> FloatArray:
         """Simulated time of every env (s)."""
         return np.asarray(

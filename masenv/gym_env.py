@@ -7,10 +7,10 @@ is registered with Gymnasium as ``masenv/Consensus-v0`` (see
 controller) and for Gymnasium/SB3 tooling that needs a plain :class:`gymnasium.Env`.
 
 This module also defines :class:`BatchedStepper`, the interface both this view and
-:class:`masenv.vec_env.Sb3VecEnv` drive: a :class:`~masenv.core.BatchedCore` (through
-:class:`CoreStepper`, see :func:`as_stepper`) or anything else that steps B copies
-of a scenario, e.g. the residual-RL stepper :class:`agents.residual.ResidualCore`
-(base controller inside the environment step). Pass it as ``core=``.
+:class:`masenv.vec_env.Sb3VecEnv` drive: a :class:`~masenv.core.BatchedCore` (which
+is one) or anything else that steps B copies of a scenario, e.g. the residual-RL
+stepper :class:`agents.residual.ResidualCore` (base controller inside the
+environment step). Pass it as ``core=``.
 """
 
 from __future__ import annotations
@@ -28,7 +28,7 @@ from masenv.core import BatchedCore
 from masenv.leader import leader_eval, leader_params
 from masenv.types import BoolArray, FloatArray
 
-__all__ = ["BatchedStepper", "CentralizedEnv", "CoreStepper", "as_stepper"]
+__all__ = ["BatchedStepper", "CentralizedEnv", "as_stepper"]
 
 #: Reason written to ``info["reason"]`` when the state diverged.
 REASON_DIVERGED = "diverged"
@@ -105,91 +105,14 @@ class BatchedStepper(Protocol):
         ...
 
 
-class CoreStepper:
-    """:class:`~masenv.core.BatchedCore` as a :class:`BatchedStepper`.
-
-    Adds the two members the core does not have (``observation_bounds`` from the
-    observation layout and ``max_steps`` from the scenario horizon) and delegates
-    everything else to the core.
-
-    Parameters
-    ----------
-    core : BatchedCore
-        The simulator.
-    """
-
-    def __init__(self, core: BatchedCore) -> None:
-        self.core = core
-        self.scenario = core.scenario
-        self.num_envs = core.num_envs
-
-    @property
-    def n_agents(self) -> int:
-        """Number of followers N."""
-        return self.core.n_agents
-
-    @property
-    def action_dim(self) -> int:
-        """Command plus message."""
-        return self.core.action_dim
-
-    @property
-    def max_steps(self) -> int:
-        """The scenario horizon in env steps."""
-        return self.scenario.sim.max_steps
-
-    def observation_bounds(self) -> tuple[FloatArray, FloatArray]:
-        """Bounds of :class:`masenv.obs.ObsLayout`."""
-        return self.core.layout.bounds(self.scenario)
-
-    def reset(
-        self,
-        seeds: Sequence[int | None] | None = None,
-        envs: Sequence[int] | None = None,
-    ) -> np.ndarray:
-        """:meth:`masenv.core.BatchedCore.reset`."""
-        return self.core.reset(seeds, envs)
-
-    def step(self, actions: np.ndarray) -> tuple[np.ndarray, FloatArray, BoolArray]:
-        """:meth:`masenv.core.BatchedCore.step`."""
-        return self.core.step(actions)
-
-    @property
-    def x(self) -> FloatArray:
-        """True plant states (B, N, n)."""
-        return self.core.x
-
-    @property
-    def u(self) -> FloatArray:
-        """Commands (B, N)."""
-        return self.core.u
-
-    @property
-    def w(self) -> FloatArray:
-        """Actuator outputs (B, N)."""
-        return self.core.w
-
-    @property
-    def t(self) -> FloatArray:
-        """Simulated time (B,)."""
-        return self.core.t
-
-    @property
-    def diverged(self) -> BoolArray:
-        """Diverged envs (B,)."""
-        return self.core.diverged
-
-
 def as_stepper(core: BatchedCore | BatchedStepper) -> BatchedStepper:
-    """Wrap a :class:`~masenv.core.BatchedCore` in :class:`CoreStepper`; pass others.
+    """Check that ``core`` is a :class:`BatchedStepper` (a ``BatchedCore`` is one).
 
     Raises
     ------
     TypeError
-        If ``core`` is neither a core nor a :class:`BatchedStepper`.
+        If ``core`` does not provide the stepper members.
     """
-    if isinstance(core, BatchedCore):
-        return CoreStepper(core)
     if not isinstance(core, BatchedStepper):
         raise TypeError(
             f"core must be a BatchedCore or a BatchedStepper, got {type(core).__name__}"
