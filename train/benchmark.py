@@ -538,6 +538,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "ppo-residual where a trained policy ships for the scenario)",
     )
     parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="NAME.FIELD=VALUE",
+        help="override a controller parameter, e.g. atcbaic.observer_init=zero "
+        "(repeatable; fields of the controller's parameter dataclass)",
+    )
+    parser.add_argument(
         "--policy",
         action="append",
         default=[],
@@ -566,6 +574,7 @@ def cli(args: argparse.Namespace) -> int:
         print(f"wrote {GOLDEN_PATH}")
         return 0
     policies = _policy_args(args.policy)
+    options = _option_args(args.set)
     names = args.controllers
     if names is None:
         learned = sorted(set(available_learned(args.scenario)) | set(policies))
@@ -574,6 +583,7 @@ def cli(args: argparse.Namespace) -> int:
         scenario=args.scenario,
         controllers=tuple(c for c in names.split(",") if c),
         policies=policies,
+        controller_options=options,
         seeds=parse_seeds(args.seeds),
         horizon=args.horizon,
         out=args.out,
@@ -583,6 +593,7 @@ def cli(args: argparse.Namespace) -> int:
             f"masenv bench --scenario {args.scenario} --controllers "
             f"{names} --seeds {args.seeds} --horizon {args.horizon:g}"
             + "".join(f" --policy {p}" for p in args.policy)
+            + "".join(f" --set {o}" for o in args.set)
         ),
     )
     start = time.perf_counter()
@@ -597,6 +608,24 @@ def cli(args: argparse.Namespace) -> int:
         f"{time.perf_counter() - start:.1f} s; results in {cfg.out}/"
     )
     return 0
+
+
+def _option_args(items: Sequence[str]) -> dict[str, dict[str, Any]]:
+    """Parse ``--set name.field=value`` (value: a Python literal, else a string)."""
+    import ast
+
+    out: dict[str, dict[str, Any]] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        name, dot, fld = key.rpartition(".")
+        if not sep or not dot or not name or not fld:
+            raise ValueError(f"--set: expected NAME.FIELD=VALUE, got {item!r}")
+        try:
+            value: Any = ast.literal_eval(text)
+        except (ValueError, SyntaxError):
+            value = text
+        out.setdefault(name, {})[fld] = value
+    return out
 
 
 def _policy_args(paths: Sequence[str]) -> dict[str, str]:
