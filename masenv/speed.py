@@ -424,8 +424,10 @@ def _build_floor(settings: BenchSettings) -> Runner:
 class _BatchedLoop:
     """Batched core: presampled (B, N, 1 + md) actions, reset at the horizon."""
 
-    def __init__(self, scenario: Scenario, batch: int, seed: int) -> None:
-        self.core = BatchedCore(scenario, batch)
+    def __init__(
+        self, scenario: Scenario, batch: int, seed: int, threads: int = 1
+    ) -> None:
+        self.core = BatchedCore(scenario, batch, threads=threads)
         self.units_per_step = batch
         self.sim_dt = scenario.sim.env_dt
         self.seeds = [seed + b for b in range(batch)]
@@ -456,6 +458,16 @@ def _build_batched(settings: BenchSettings) -> Runner:
     return _BatchedLoop(_scenario(settings), settings.batch, settings.seed)
 
 
+#: Thread count of the threaded batched case (this machine has 2 cores).
+BATCHED_THREADS = 2
+
+
+def _build_batched_threads(settings: BenchSettings) -> Runner:
+    return _BatchedLoop(
+        _scenario(settings), settings.batch, settings.seed, threads=BATCHED_THREADS
+    )
+
+
 register_case(
     Case(
         key="parallel_env",
@@ -479,6 +491,13 @@ register_case(
 )
 register_case(
     Case(key="floor", label="(4) no-physics ParallelEnv floor", build=_build_floor)
+)
+register_case(
+    Case(
+        key="batched_threads",
+        label=f"(3b) batched core, {BATCHED_THREADS} numba threads",
+        build=_build_batched_threads,
+    )
 )
 
 
