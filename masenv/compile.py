@@ -52,7 +52,7 @@ class Compiled(NamedTuple):
     delays: FloatArray
     fixed_dist: FloatArray  # (C_fixed, 3) amp, omega, phase of the fixed sinusoids
     n_fixed: int
-    band_idx: IntArray  # (C_band,) index into NoiseBand list for each band component
+    band_idx: IntArray  # (C,) NoiseBand number of each component, -1 for fixed ones
     band_std: FloatArray  # (n_bands,)
     band_fmax: FloatArray
     band_k: IntArray
@@ -169,7 +169,6 @@ def compile_scenario(scn: Scenario) -> Compiled:
     # disturbances: fixed sinusoids then band-noise components, grouped by agent
     dist_rows: list[tuple[int, int]] = []
     fixed: list[tuple[float, float, float]] = []
-    band_idx: list[int] = []
     stds: list[float] = []
     fmaxs: list[float] = []
     ks: list[int] = []
@@ -190,13 +189,11 @@ def compile_scenario(scn: Scenario) -> Compiled:
         ptr[1, j + 1] = len(dist_rows)
     # fixed components first within each agent block -> keep a map for reset
     dist_idx = np.asarray(dist_rows, dtype=np.int64).reshape(-1, 2)
-    band_idx_arr = np.asarray(comp_kind, dtype=np.int64)
-    band_idx.extend(comp_kind)
     fixed_arr = np.asarray(fixed, dtype=np.float64).reshape(-1, 3)
 
     adj = np.asarray(scn.graph.adjacency, dtype=np.float64)
-    max_deg = int((adj > 0).sum(axis=1).max(initial=0))
-    idx, weight = neighbour_table(adj, max_deg)
+    idx, weight = neighbour_table(adj)  # slots: the maximum in-degree
+    max_deg = idx.shape[1]
     edges: list[tuple[int, int]] = []
     nb_i = np.full_like(idx, -1)
     for j in range(n_agents):
@@ -234,7 +231,7 @@ def compile_scenario(scn: Scenario) -> Compiled:
         delays=delays,
         fixed_dist=fixed_arr,
         n_fixed=len(fixed),
-        band_idx=band_idx_arr,
+        band_idx=np.asarray(comp_kind, dtype=np.int64),
         band_std=np.asarray(stds, dtype=np.float64),
         band_fmax=np.asarray(fmaxs, dtype=np.float64),
         band_k=np.asarray(ks, dtype=np.int64),

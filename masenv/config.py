@@ -655,7 +655,9 @@ class Scenario:
                     f"{a.name}.delays {a.delays} exceed sim.state_delay_max "
                     f"{self.sim.state_delay_max}",
                 )
-        unreachable = _unreachable(self.graph)
+        from masenv.graph import unreachable as _unreachable  # graph imports config
+
+        unreachable = _unreachable(self.graph.adjacency, self.graph.pinning)
         if unreachable:
             who = ", ".join(f"follower_{j} ({names[j]})" for j in unreachable)
             raise _fail(o, "graph", f"the leader does not reach: {who}")
@@ -670,20 +672,6 @@ class Scenario:
     def replace(self, **changes: Any) -> Scenario:
         """Return a copy with top-level fields replaced (validated again)."""
         return dataclasses.replace(self, **changes)
-
-
-def _unreachable(graph: GraphConfig) -> list[int]:
-    """Followers with no directed path from the leader (BFS over edges k -> j)."""
-    n = graph.size
-    seen = [p > 0 for p in graph.pinning]
-    frontier = [j for j in range(n) if seen[j]]
-    while frontier:
-        k = frontier.pop()
-        for j in range(n):
-            if not seen[j] and graph.adjacency[j][k] > 0:
-                seen[j] = True
-                frontier.append(j)
-    return [j for j in range(n) if not seen[j]]
 
 
 # ------------------------------------------------------------------- overrides

@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from masenv.config import AGENT_KINDS, Scenario
+from masenv.graph import max_in_degree
 from masenv.types import FloatArray
 
 __all__ = ["ObsLayout"]
@@ -58,9 +59,10 @@ class ObsLayout:
     @classmethod
     def for_scenario(cls, scenario: Scenario) -> ObsLayout:
         """Layout for a scenario's graph and message size."""
-        adj = np.asarray(scenario.graph.adjacency)
-        max_deg = int((adj > 0).sum(axis=1).max(initial=0))
-        return cls(max_in_degree=max_deg, message_dim=scenario.comm.message_dim)
+        return cls(
+            max_in_degree=max_in_degree(scenario.graph.adjacency),
+            message_dim=scenario.comm.message_dim,
+        )
 
     @property
     def neighbour_stride(self) -> int:

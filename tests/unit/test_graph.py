@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from masenv import config, graph, scenarios
+from masenv import graph, scenarios
 from masenv.config import GraphConfig
 from masenv.scenarios.paper import paper_graph
 
@@ -76,12 +76,6 @@ def graphs_with_unreachable(
             if j != k and (j in reached or k in lost) and draw(st.booleans()):
                 A[j, k] = draw(WEIGHTS)
     return A, B, lost
-
-
-def _config(A: np.ndarray, B: np.ndarray) -> GraphConfig:
-    return GraphConfig(
-        adjacency=tuple(map(tuple, A.tolist())), pinning=tuple(B.tolist())
-    )
 
 
 # ----------------------------------------------------------------- paper graph
@@ -182,9 +176,16 @@ def test_unreachable_named_and_singular(
 
 @settings(max_examples=200)
 @given(digraphs())
-def test_unreachable_agrees_with_config(g: tuple[np.ndarray, np.ndarray]) -> None:
+def test_unreachable_agrees_with_transitive_closure(
+    g: tuple[np.ndarray, np.ndarray],
+) -> None:
+    # independent reference: j is reached iff some pinned k has a path k -> ... -> j,
+    # i.e. (I + A)^(N-1) has a positive entry (j, k) for a pinned k
     A, B = g
-    assert graph.unreachable(A, B) == config._unreachable(_config(A, B))
+    n = len(B)
+    reach = np.linalg.matrix_power(np.eye(n) + (A > 0), max(n - 1, 1)) > 0
+    expected = [j for j in range(n) if not (reach[j] & (B > 0)).any()]
+    assert graph.unreachable(A, B) == expected
 
 
 # ---------------------------------------------------------------- validation
