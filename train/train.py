@@ -294,17 +294,20 @@ def _git(*args: str) -> str | None:
     return res.stdout.strip()
 
 
+#: Packages whose sources are hashed into a model's provenance.
+PROVENANCE_PACKAGES = ("masenv", "controllers", "agents")
+
+
 def provenance(command: str | None = None) -> dict[str, Any]:
     """Where a model comes from: command, commit, dirty files, code hashes.
 
     The base controller may change without a commit while it is tuned, so the
-    SHA-256 of the source files the residual depends on is recorded too.
+    SHA-256 of every source file a model depends on (the simulator, the
+    controllers, the agents) is recorded too: the kernels are split over many
+    modules, so a hand-kept list would miss one.
     """
     root = Path(__file__).resolve().parent.parent
-    files = sorted(
-        [*root.glob("controllers/*.py"), *root.glob("agents/*.py")]
-        + [root / "masenv" / n for n in ("core.py", "kernels.py", "actuators.py")]
-    )
+    files = sorted(f for pkg in PROVENANCE_PACKAGES for f in (root / pkg).rglob("*.py"))
     status = _git("--no-optional-locks", "status", "--porcelain")
     return {
         "command": command,

@@ -6,6 +6,7 @@ import json
 from collections.abc import Iterator
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from masenv.cli import main
@@ -74,8 +75,15 @@ def test_skipped_case_and_selection(extra_case: str) -> None:
     }
     floor = result["cases"]["floor"]
     assert len(floor["rates"]) == 2
-    assert floor["min"] <= floor["median"] <= floor["max"]
-    assert floor["spread"] >= 0
+    # The summary statistics are those of the recorded rates (computed here
+    # independently), not merely ordered.
+    rates = np.asarray(floor["rates"], dtype=float)
+    assert floor["min"] == pytest.approx(rates.min())
+    assert floor["median"] == pytest.approx(float(np.median(rates)))
+    assert floor["max"] == pytest.approx(rates.max())
+    assert floor["spread"] == pytest.approx(
+        (rates.max() - rates.min()) / np.median(rates)
+    )
     assert result["memory"] is None
     by_key = {t["key"]: t for t in result["targets"]}
     assert by_key["parallel_env_rate"]["passed"] is None
