@@ -97,9 +97,9 @@ from masenv.config import AGENT_KINDS, Scenario
 from masenv.core import BatchedCore
 from train.config import TrainConfig, config_to_dict
 from train.rllib_config import RllibSettings, settings_from_args
+from train.selection import is_better, write_eval_csv
 from train.train import (
     TrainResult,
-    _write_eval_csv,
     config_from_args,
     evaluate_policy,
     provenance,
@@ -115,7 +115,6 @@ __all__ = [
     "cli",
     "init_all_heads",
     "init_heads",
-    "is_better",
     "main",
     "module_of_kind",
     "save_checkpoint",
@@ -500,26 +499,6 @@ def worker_hash_seed() -> str:
     return os.environ.get("PYTHONHASHSEED", "0")
 
 
-def is_better(
-    res: Mapping[str, Any],
-    best: Mapping[str, Any] | None,
-    select: str | None,
-    tv_ratio: float,
-) -> bool:
-    """Whether validation result ``res`` replaces ``best`` (``TrainConfig.select``).
-
-    Lower finite mean RMS wins; under ``"best-tv"`` only results whose TV(u) ratio
-    is at most ``tv_ratio``. A best whose every seed diverged (NaN) is beaten by
-    any finite result.
-    """
-    if best is None:
-        return True
-    if select == "best-tv" and not res["u_tv_ratio"] <= tv_ratio:
-        return False
-    rms = res["rms_mean"]
-    return math.isfinite(rms) and not rms >= best["rms_mean"]
-
-
 def init_ray(address: str | None) -> bool:
     """Join ``address`` or start a local Ray; True if this call started it.
 
@@ -681,7 +660,7 @@ def main(
     )
     write_metadata(policy_dir, meta)
     shutil.rmtree(out / ".eval", ignore_errors=True)
-    _write_eval_csv(out / "eval.csv", history, agents)
+    write_eval_csv(out / "eval.csv", history, agents)
     wall = time.perf_counter() - start
     commit = provenance(command)
     summary = {

@@ -65,6 +65,7 @@ from train.config import (
     parse_override,
 )
 from train.rllib_config import engine_of
+from train.selection import is_better, write_eval_csv
 
 __all__ = [
     "ControlEvalCallback",
@@ -212,13 +213,7 @@ class ControlEvalCallback(BaseCallback):
             self._tv0 = float(np.sum(res["u_tv"])) if res["u_tv"] else math.nan
         tv_ratio = float(np.sum(res["u_tv"])) / self._tv0 if res["u_tv"] else math.nan
         res["u_tv_ratio"] = tv_ratio
-        allowed = cfg.select != "best-tv" or tv_ratio <= cfg.select_tv_ratio
-        better = self.best is None or (
-            allowed
-            and math.isfinite(res["rms_mean"])
-            and res["rms_mean"] < self.best["rms_mean"]
-        )
-        if better:
+        if is_better(res, self.best, cfg.select, cfg.select_tv_ratio):
             self.best = res
             self.snapshot().save(self.out / "best", self._vecnormalize())
         return res
@@ -263,21 +258,6 @@ def _train_config_json(cfg: TrainConfig) -> dict[str, Any]:
         cfg.residual.period_of(scn) if cfg.kind == "residual" else scn.sim.substeps
     )
     return data
-
-
-def _write_eval_csv(
-    path: Path, history: Sequence[dict[str, Any]], agents: Sequence[str]
-) -> None:
-    head = ["timesteps", "rms_mean", "u_tv_mean", "diverged"]
-    head += [f"rms_{a}" for a in agents] + [f"u_tv_{a}" for a in agents]
-    rows = [",".join(head)]
-    for h in history:
-        n = len(agents)
-        rms = list(h["rms"]) + [math.nan] * (n - len(h["rms"]))
-        tv = list(h["u_tv"]) + [math.nan] * (n - len(h["u_tv"]))
-        vals = [h["timesteps"], h["rms_mean"], h["u_tv_mean"], h["diverged"], *rms, *tv]
-        rows.append(",".join(repr(v) if isinstance(v, float) else str(v) for v in vals))
-    path.write_text("\n".join(rows) + "\n")
 
 
 def _git(*args: str) -> str | None:
@@ -416,7 +396,7 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
     meta = json.loads(meta_path.read_text())
     meta["info"].update(info)
     meta_path.write_text(json.dumps(meta, indent=1) + "\n")
-    _write_eval_csv(out / "eval.csv", callback.history, agents)
+    write_eval_csv(out / "eval.csv", callback.history, agents)
     wall = time.perf_counter() - start
     result = TrainResult(
         out=out,

@@ -377,7 +377,7 @@ def test_policies_start_like_sb3_on_every_runner(local_ray) -> None:
 
 
 def test_model_selection_prefers_finite_results() -> None:
-    from train.rllib_train import is_better
+    from train.selection import is_better
 
     diverged = {"rms_mean": float("nan"), "u_tv_ratio": float("nan")}
     good = {"rms_mean": 2.0, "u_tv_ratio": 1.2}
