@@ -4,15 +4,21 @@
 :class:`ControlContext` (never from the true plant); ``options`` override fields of
 the controller's parameter dataclass (unknown names raise ``TypeError``).
 
-==================  ==========================================================
-name                controller (method-spec section)
-==================  ==========================================================
-``atcbaic``         the paper's scheme, 4.2-4.6
-``atcbaic-nocomp``  (a) identity inverse, u = sat(u_d), 5.1 a
-``lk``              (b) LK-style: current-state regressors + capped kappa damping
-``dsc``             (c) dynamic surface control: q = 0, eta = nu, 5.1 c
-``pid``             (d) linear consensus PID with the approximate inverse, 5.1 d
-==================  ==========================================================
+============================  ================================================
+name                          controller (method-spec section)
+============================  ================================================
+``atcbaic``                   the paper's scheme, 4.2-4.6
+``atcbaic-nocomp``            (a) identity inverse, u = sat(u_d), 5.1 a
+``lk``                        (b) LK-style: current-state regressors + capped
+                              kappa damping
+``dsc``                       (c) dynamic surface control: q = 0, eta = nu, 5.1 c
+``pid``                       (d) linear consensus PID with the approximate
+                              inverse, 5.1 d
+``atcbaic-adaptive-inverse``  the paper's scheme with the adaptive backlash
+                              inverse (Tao-Kokotovic, online estimates)
+                              instead of the fixed identified one
+                              (:mod:`controllers.adaptive_inverse`)
+============================  ================================================
 """
 
 from __future__ import annotations
@@ -37,6 +43,7 @@ _REGISTRY: dict[str, tuple[_Factory, Any]] = {
     "lk": (Atcbaic, AtcbaicParams(regressor_lags=(), lk_damping=True)),
     "dsc": (Atcbaic, AtcbaicParams(compensation=False)),
     "pid": (Pid, PidParams()),
+    "atcbaic-adaptive-inverse": (Atcbaic, AtcbaicParams(adaptive_inverse=True)),
 }
 
 

@@ -37,7 +37,7 @@ code             paper symbol                 shape          equation
 ``theta_hat``    \hat\vartheta_{j,i}          (B, N, n, M')  (T1.7), (T1.11), (T1.15)
 ``theta_L``      \hat\vartheta_{j,L}          (B, N, D, G)   (T1.8)
 ``psi``          \psi_{j,i}                   (B, N, n, M')  spec 4.4
-``psi_L``        \psi_{j,L}                   (B, N, D, G)   spec 4.4
+``psi_L``        \psi_{j,L} = (a f^y) f^v     (B, N, D, G)   spec 4.4, not stored
 ``nn``           \hat\vartheta^T \psi         (B, N, n)      (T1.6), (T1.10)
 ``F_L``          -sum_k a_jk \dot{\hat y}_k   (B, N)         (T1.6), spec 4.4
 ``H``            \mathcal{H}_j                (B, N)         sum_k a_jk + B_j
@@ -101,28 +101,46 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
 from numba import njit
 
+from controllers.adaptive_inverse import (
+    DEFAULT_DESIGN,
+    AdaptiveInverseDesign,
+    check_bounds,
+)
 from controllers.base import (
     BlockLayout,
     ControlContext,
     PackedController,
-    block,
     check_nonneg,
     check_positive,
 )
 from controllers.compensator import (
     INV_PARAM_SIZE,
     INV_STATE_SIZE,
+    adapt,
     compensate,
     inverse_params,
     inverse_reset,
 )
-from controllers.rbf import diagonal_centres, rbf_diagonal, rbf_grid
+from controllers.rbf import (
+    U,
+    chain_decay,
+    diagonal_centres,
+    diagonal_moments,
+    evenly_spaced,
+    gaussian_chain,
+    gaussian_chain_dot,
+    gaussian_row,
+    grid_adapt,
+    grid_dot,
+    line_moments,
+    spacing,
+)
 from masenv.types import FloatArray, IntArray
 
 __all__ = [
@@ -227,6 +245,18 @@ class AtcbaicParams:
         ``measured`` the received :math:`y_k`; ``auto`` picks ``estimate`` when
         ``ctx.message_dim >= 1``. Until a neighbour's first packet arrives
         (all-zero message) its :math:`y_k` is used.
+    adaptive_inverse : bool
+        True replaces the fixed backlash inverse of every agent with an identified
+        backlash by the adaptive inverse of :mod:`controllers.adaptive_inverse`
+        (Tao-Kokotovic parameterisation, estimates driven by :math:`\\eta_{j,n}`,
+        projected): registry name ``atcbaic-adaptive-inverse``.
+    inv_rate_slope, inv_rate_gap, inv_leak : float
+        Its rates :math:`\\Gamma_{11}` (slope) and :math:`\\Gamma_{22} =
+        \\Gamma_{33}` (gaps) and its leakage towards the identified parameters
+        (:class:`controllers.adaptive_inverse.AdaptiveInverseDesign`).
+    inv_slope_bounds, inv_gap_bounds : tuple of float
+        Its projection box, as factors of the identified slope and gaps (what the
+        designer knows about how wrong the identification can be).
     observer_init : {"zero", "measured"}
         ``measured`` (default): :math:`\\hat x_1(0) = y(0)`, the rest 0 -- the
         only measured state starts at its measurement. ``zero``:
@@ -268,6 +298,12 @@ class AtcbaicParams:
     lk_eps: float = 0.5
     lk_tau_dot_max: float = 0.0
     lk_kappa_max: float = 10.0
+    adaptive_inverse: bool = False
+    inv_rate_slope: float = DEFAULT_DESIGN.rate_slope
+    inv_rate_gap: float = DEFAULT_DESIGN.rate_gap
+    inv_leak: float = DEFAULT_DESIGN.leak
+    inv_slope_bounds: tuple[float, float] = DEFAULT_DESIGN.slope_bounds
+    inv_gap_bounds: tuple[float, float] = DEFAULT_DESIGN.gap_bounds
     observer_init: str = "measured"
     consensus_signal: str = "auto"
 
@@ -326,6 +362,21 @@ class AtcbaicParams:
             raise ValueError(
                 f"{o}.observer_init: {self.observer_init!r} not in {OBSERVER_INITS}"
             )
+        for name in ("inv_rate_slope", "inv_rate_gap", "inv_leak"):
+            check_nonneg(o, name, getattr(self, name))
+        for name in ("inv_slope_bounds", "inv_gap_bounds"):
+            vals = check_bounds(o, name, getattr(self, name), name == "inv_gap_bounds")
+            object.__setattr__(self, name, vals)
+
+    def adaptive_inverse_design(self) -> AdaptiveInverseDesign:
+        """The adaptive inverse's constants (used when ``adaptive_inverse``)."""
+        return AdaptiveInverseDesign(
+            rate_slope=self.inv_rate_slope,
+            rate_gap=self.inv_rate_gap,
+            leak=self.inv_leak,
+            slope_bounds=self.inv_slope_bounds,
+            gap_bounds=self.inv_gap_bounds,
+        )
 
     def observer_gains(self, order: int) -> tuple[float, ...]:
         """Gains k_1..k_n: coefficients of :math:`(s + \\omega_o)^n` (spec 4.3).
@@ -340,66 +391,57 @@ class AtcbaicParams:
 
 
 # ============================================================ packed layout
-# state blocks (ids are compile-time constants of the kernel)
-_STATE_BLOCKS = (
-    "x_hat",
-    "varsigma",
-    "q",
-    "q_hat",
-    "theta_hat",
-    "theta_L",
-    "psi",
-    "psi_L",
-    "z",
-    "hist",
-    "hist_L",
-    "nu",
-    "eta",
-    "alpha",
-    "nn",
-    "signals",
-    "inverse",
-)
-(
-    X_HAT,
-    VARSIGMA,
-    Q,
-    Q_HAT,
-    THETA,
-    THETA_L,
-    PSI,
-    PSI_L,
-    ZBUF,
-    HIST,
-    HIST_L,
-    NU,
-    ETA,
-    ALPHA,
-    NN,
-    SIGNALS,
-    INVERSE,
-) = range(len(_STATE_BLOCKS))
+class StateBlocks(NamedTuple):
+    """Start of every block of one agent's packed state (ints, kernel side).
+
+    The kernel addresses the flat state ``s[S.x_hat + i]`` and so on, with the
+    starts shifted to the agent's row (:func:`state_blocks`). It makes no array
+    view per agent: in a function this size numba keeps the two atomic
+    reference-count updates of every view (measured: they were half of the
+    kernel's time on the dev machine).
+    """
+
+    x_hat: int  # (n)
+    varsigma: int  # (n)
+    q: int  # (n)
+    q_hat: int  # (1)
+    theta_hat: int  # (n, M')
+    theta_L: int  # (D, G)
+    psi: int  # (n, M')
+    z: int  # (1 + banks, n): current inputs, one lagged row per bank
+    hist: int  # (n, lh) own history rings
+    hist_L: int  # (D, lhl) neighbour history rings
+    nu: int  # (n)
+    eta: int  # (n)
+    alpha: int  # (n)
+    nn: int  # (n)
+    signals: int  # (len(SIGNALS))
+    inverse: int  # (INV_STATE_SIZE)
+    grid_factors: int  # (D, G_v + G_y) 1-D factors of each neighbour's grid
+
+
+class ParamBlocks(NamedTuple):
+    """Start of every block of one agent's packed parameter row (ints)."""
+
+    general: int  # the G_* scalars
+    c: int  # (n)
+    k: int  # (n)
+    iota: int  # (n)
+    lr: int  # (n)
+    sigma: int  # (n)
+    decay: int  # (n) chain decay of step i's own networks
+    grid_y: int  # (G_y)
+    grid_v: int  # (G_v)
+    inverse: int  # (INV_PARAM_SIZE)
+
+
+_STATE_BLOCKS: tuple[str, ...] = StateBlocks._fields
+_PARAM_BLOCKS: tuple[str, ...] = ParamBlocks._fields
 
 # scalar signals (block "signals")
 _SIGNALS = ("u_rho", "u_d", "u", "y_tilde", "H", "F_L", "yd_hat", "kappa_1")
 S_URHO, S_UD, S_U, S_YTILDE, S_H, S_FL, S_YDHAT, S_KAPPA1 = range(len(_SIGNALS))
 
-# per-agent parameter blocks
-_PARAM_BLOCKS = (
-    "general",
-    "c",
-    "k",
-    "iota",
-    "lr",
-    "sigma",
-    "centres",
-    "grid_y",
-    "grid_v",
-    "inverse",
-)
-P_GEN, P_C, P_K, P_IOTA, P_LR, P_SIGMA, P_CENTRES, P_GRIDY, P_GRIDV, P_INV = range(
-    len(_PARAM_BLOCKS)
-)
 # scalars of the "general" parameter block
 _GENERAL = (
     "order",
@@ -420,6 +462,12 @@ _GENERAL = (
     "dt",
     "u_max",
     "message_scale",
+    "centre_0",
+    "centre_step",
+    "grid_step_y",
+    "grid_step_v",
+    "grid_decay_y",
+    "grid_decay_v",
 )
 (
     G_ORDER,
@@ -440,9 +488,15 @@ _GENERAL = (
     G_DT,
     G_UMAX,
     G_MSCALE,
+    G_C0,
+    G_CSTEP,
+    G_HY,
+    G_HV,
+    G_KY,
+    G_KV,
 ) = range(len(_GENERAL))
 
-# integer configuration header, then the two block tables and the lag list
+# integer configuration header, then the block starts and the lag list
 (
     C_NMAX,  # padded order n
     C_M,  # nodes per own bank
@@ -452,7 +506,9 @@ _GENERAL = (
     C_LHL,  # neighbour history ring length
     C_LAGL,  # neighbour lag in ticks
     C_DEG,  # neighbour slots D
-    C_G,  # grid nodes per neighbour
+    C_GY,  # grid lines in y
+    C_GV,  # grid lines in v
+    C_GRIDEVEN,  # 1: both sets of grid lines evenly spaced (chains)
     C_MODE,  # 0 nn, 1 broadcast
     C_YHATK,  # 1: (T1.1) uses the received y_hat_k, 0: the received y_k
     C_COMP,  # command-filter compensation on
@@ -464,17 +520,59 @@ _GENERAL = (
     C_OYDR,  # obs index of dy_r/dt
     C_ONB,  # obs index of the first neighbour slot
     C_OSTRIDE,  # neighbour slot stride
-    C_MD,  # message length
-    C_STAB,  # start of the state block table in cfg
-    C_PTAB,  # start of the parameter block table in cfg
+    C_STAB,  # start of the state block starts in cfg
+    C_PTAB,  # start of the parameter block starts in cfg
     C_LAGS,  # start of the lag list (ticks, C_NBANKS entries)
     C_HEADER,
-) = range(25)
+) = range(26)
 MODE_NN, MODE_BROADCAST = 0, 1
 
 
+@njit(cache=True)
+def state_blocks(cfg: IntArray, base: int) -> StateBlocks:
+    """Block starts of the state row that begins at flat offset ``base``."""
+    t = cfg[C_STAB]
+    return StateBlocks(
+        cfg[t + 0] + base,  # x_hat
+        cfg[t + 1] + base,  # varsigma
+        cfg[t + 2] + base,  # q
+        cfg[t + 3] + base,  # q_hat
+        cfg[t + 4] + base,  # theta_hat
+        cfg[t + 5] + base,  # theta_L
+        cfg[t + 6] + base,  # psi
+        cfg[t + 7] + base,  # z
+        cfg[t + 8] + base,  # hist
+        cfg[t + 9] + base,  # hist_L
+        cfg[t + 10] + base,  # nu
+        cfg[t + 11] + base,  # eta
+        cfg[t + 12] + base,  # alpha
+        cfg[t + 13] + base,  # nn
+        cfg[t + 14] + base,  # signals
+        cfg[t + 15] + base,  # inverse
+        cfg[t + 16] + base,  # grid_factors
+    )
+
+
+@njit(cache=True)
+def param_blocks(cfg: IntArray, base: int) -> ParamBlocks:
+    """Block starts of the parameter row that begins at flat offset ``base``."""
+    t = cfg[C_PTAB]
+    return ParamBlocks(
+        cfg[t + 0] + base,  # general
+        cfg[t + 1] + base,  # c
+        cfg[t + 2] + base,  # k
+        cfg[t + 3] + base,  # iota
+        cfg[t + 4] + base,  # lr
+        cfg[t + 5] + base,  # sigma
+        cfg[t + 6] + base,  # decay
+        cfg[t + 7] + base,  # grid_y
+        cfg[t + 8] + base,  # grid_v
+        cfg[t + 9] + base,  # inverse
+    )
+
+
 # ============================================================== equations
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def consensus_error(
     H: float, sum_a_yhat: float, B_pin: float, y_hat: float, y_r: float
 ) -> float:
@@ -491,7 +589,7 @@ def consensus_error(
     return H * y_hat - sum_a_yhat - B_pin * y_r
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def virtual_control_1(
     H: float,
     B_pin: float,
@@ -519,7 +617,7 @@ def virtual_control_1(
     return inv_H * (B_pin * yd_r - F_L - c1 * nu1) - nn1 - k1 * y_tilde
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def virtual_control_i(
     c_i: float,
     nu_i: float,
@@ -542,7 +640,7 @@ def virtual_control_i(
     return -c_i * nu_i - nn_i - k_i * y_tilde + varsigma_dot_i - nu_prev
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def command_filter_rate(alpha: float, varsigma: float, iota: float) -> float:
     r"""First-order command filter, Eq. (T1.5).
 
@@ -555,7 +653,7 @@ def command_filter_rate(alpha: float, varsigma: float, iota: float) -> float:
     return (alpha - varsigma) / iota
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def compensation_rate(
     c_i: float,
     q_i: float,
@@ -579,7 +677,7 @@ def compensation_rate(
     return -c_i * q_i + q_next - Q_prev + (varsigma_next - alpha_i)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def observer_rate(drive: float, nn_i: float, k_i: float, y_tilde: float) -> float:
     r"""NN state observer with output injection (method-spec 4.3).
 
@@ -596,10 +694,12 @@ def observer_rate(drive: float, nn_i: float, k_i: float, y_tilde: float) -> floa
     return drive + nn_i + k_i * y_tilde
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def adapt_weights(
-    theta: FloatArray,
-    psi: FloatArray,
+    row: FloatArray,
+    theta: int,
+    psi: int,
+    count: int,
     eta: float,
     rate: float,
     sigma: float,
@@ -611,15 +711,17 @@ def adapt_weights(
 
         \dot{\hat\vartheta} = \tau(\eta\,\psi - \gamma\hat\vartheta)
 
-    One forward-Euler step, in place. For (T1.8) ``rate`` is
+    One forward-Euler step, in place, of the ``count`` weights at ``row[theta:]``
+    with the regressor at ``row[psi:]``. For (T1.8) ``rate`` is
     :math:`\tau_{j,L}/\mathcal{H}_j` and ``eta`` is :math:`\eta_{j,1}`.
     """
     g = dt * rate
-    for m in range(theta.size):
-        theta[m] += g * (eta * psi[m] - sigma * theta[m])
+    th, ps = U(theta), U(psi)
+    for m in range(U(count)):
+        row[th + m] += g * (eta * row[ps + m] - sigma * row[th + m])
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def inverse_gain_step(
     q_hat: float,
     eta_n: float,
@@ -646,9 +748,9 @@ def inverse_gain_step(
     return min(max(q, q_min), q_max)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
+@njit(cache=True, error_model="numpy")
 def lk_damping_gain(
-    order: int, i: int, x_hat: FloatArray, coef: float, kappa_max: float
+    order: int, i: int, row: FloatArray, x_hat: int, coef: float, kappa_max: float
 ) -> float:
     r"""State-dependent LK damping gain of baseline (b), method-spec 5.1.
 
@@ -658,262 +760,30 @@ def lk_damping_gain(
             + \frac{\bar\rho_j^2}{2\varepsilon_{LK}(1 - \dot\tau_{max})}
               \sum_{l \le i}(1 + \hat x_{j,l}^2)\Bigr)
 
-    ``coef`` is the fraction in front of the sum; ``i`` is 1-based.
+    ``coef`` is the fraction in front of the sum; ``i`` is 1-based; the observer
+    states are ``row[x_hat:]``.
     """
     s = 0.0
     for m in range(i):
-        s += 1.0 + x_hat[m] * x_hat[m]
+        s += 1.0 + row[x_hat + m] * row[x_hat + m]
     return min(kappa_max, 0.5 * (order - i + 1) + coef * s)
 
 
-@njit(cache=True, inline="always", error_model="numpy")
-def ring_fill(ring: FloatArray, value: float) -> None:
+@njit(cache=True, error_model="numpy")
+def ring_fill(row: FloatArray, start: int, size: int, value: float) -> None:
     """Constant initial history: every slot of a ring holds ``value``."""
-    for s in range(ring.size):
-        ring[s] = value
+    for m in range(size):
+        row[start + m] = value
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def lagged_slot(slot: int, lag: int, size: int) -> int:
+    """Ring slot ``lag`` ticks before ``slot`` (``0 <= lag < size``), no division."""
+    past = slot - lag
+    return past + size if past < 0 else past
 
 
 # ================================================================ kernel
-@njit(cache=True, error_model="numpy")
-def atcbaic_agent(
-    first: bool,
-    tick: int,
-    o: npt.NDArray[np.floating],
-    act: FloatArray,
-    st: FloatArray,
-    p: FloatArray,
-    cfg: IntArray,
-) -> None:
-    """One control tick of one agent: method-spec 4.6 steps 1-5."""
-    sb, pb = cfg[C_STAB], cfg[C_PTAB]
-    gen = block(p, cfg, pb, P_GEN)
-    c = block(p, cfg, pb, P_C)
-    k = block(p, cfg, pb, P_K)
-    iota = block(p, cfg, pb, P_IOTA)
-    lr = block(p, cfg, pb, P_LR)
-    sigma = block(p, cfg, pb, P_SIGMA)
-    centres = block(p, cfg, pb, P_CENTRES)
-    grid_y = block(p, cfg, pb, P_GRIDY)
-    grid_v = block(p, cfg, pb, P_GRIDV)
-    inv_par = block(p, cfg, pb, P_INV)
-
-    x_hat = block(st, cfg, sb, X_HAT)
-    varsigma = block(st, cfg, sb, VARSIGMA)
-    q = block(st, cfg, sb, Q)
-    q_hat_blk = block(st, cfg, sb, Q_HAT)
-    theta = block(st, cfg, sb, THETA)
-    theta_L = block(st, cfg, sb, THETA_L)
-    psi = block(st, cfg, sb, PSI)
-    psi_L = block(st, cfg, sb, PSI_L)
-    z = block(st, cfg, sb, ZBUF)
-    hist = block(st, cfg, sb, HIST)
-    hist_L = block(st, cfg, sb, HIST_L)
-    nu = block(st, cfg, sb, NU)
-    eta = block(st, cfg, sb, ETA)
-    alpha = block(st, cfg, sb, ALPHA)
-    nn = block(st, cfg, sb, NN)
-    sig = block(st, cfg, sb, SIGNALS)
-    inv_st = block(st, cfg, sb, INVERSE)
-
-    n = int(gen[G_ORDER])
-    n_pad = cfg[C_NMAX]
-    dt = gen[G_DT]
-    M = cfg[C_M]
-    n_banks = cfg[C_NBANKS]
-    nb_nodes = M * n_banks
-    with_lag = cfg[C_WITHLAG] != 0
-    lh, lhl = cfg[C_LH], cfg[C_LHL]
-    n_grid = cfg[C_G]
-    mode = cfg[C_MODE]
-    compensated = cfg[C_COMP] != 0
-    scale = gen[G_MSCALE]
-
-    # -- 1. read the observation ------------------------------------------------
-    y = np.float64(o[cfg[C_OY]])
-    B_pin = np.float64(o[cfg[C_OLW]])
-    y_r = np.float64(o[cfg[C_OYR]])
-    yd_r = np.float64(o[cfg[C_OYDR]])
-    if first and cfg[C_OBSINIT] == 1:
-        x_hat[0] = y
-
-    # -- own history (y, x_hat_2..n) at t, then lagged regressor inputs ---------
-    slot = tick % lh
-    for i in range(n):
-        value = y if i == 0 else x_hat[i]
-        z[i] = value  # row 0 of z: current inputs
-        ring = hist[i * lh : (i + 1) * lh]
-        if first:
-            ring_fill(ring, value)
-        ring[slot] = value
-    for bank in range(n_banks):
-        lag = cfg[cfg[C_LAGS] + bank]
-        past = (tick - lag + lh) % lh
-        for i in range(n):
-            z[(bank + 1) * n_pad + i] = hist[i * lh + past]
-
-    # -- neighbours: H_j, sum_k a_jk y_hat_k, F_L -------------------------------
-    H = B_pin
-    sum_a_yhat = 0.0
-    F_L = 0.0
-    tau_L = gen[G_TAUL]
-    lag_L = cfg[C_LAGL]
-    slot_L = tick % lhl
-    past_L = (tick - lag_L + lhl) % lhl
-    estimate = cfg[C_YHATK] != 0
-    for s in range(cfg[C_DEG]):
-        base = cfg[C_ONB] + s * cfg[C_OSTRIDE]
-        a = np.float64(o[base])
-        if a <= 0.0:
-            continue
-        H += a
-        y_k = np.float64(o[base + 1])
-        y_hat_k = y_k  # measured output, or the neighbour's y_hat_k if it sends it
-        if estimate and o[base + 2] != 0.0:  # an all-zero message: no packet yet
-            y_hat_k = np.float64(o[base + 2]) * scale
-        sum_a_yhat += a * y_hat_k
-        if mode == MODE_BROADCAST:
-            F_L -= a * np.float64(o[base + 3]) * scale  # -sum_k a_jk dy_hat_k/dt (4.4)
-        else:
-            ring = hist_L[s * lhl : (s + 1) * lhl]
-            if first:
-                ring_fill(ring, y_k)
-            ring[slot_L] = y_k
-            v_k = (y_k - ring[past_L]) / tau_L
-            g = psi_L[s * n_grid : (s + 1) * n_grid]
-            rbf_grid(g, a, y_k, v_k, grid_y, grid_v, gen[G_INVWY2], gen[G_INVWV2])
-            w = theta_L[s * n_grid : (s + 1) * n_grid]
-            for m in range(n_grid):
-                F_L += w[m] * g[m]  # theta_L^T psi_L
-
-    # -- 2. observer error and own regressors -----------------------------------
-    y_tilde = y - x_hat[0]
-    for i in range(n):
-        ps = psi[i * nb_nodes : (i + 1) * nb_nodes]
-        for bank in range(n_banks):
-            rbf_diagonal(
-                ps[bank * M : (bank + 1) * M],
-                z[0:n_pad],
-                z[(bank + 1) * n_pad : (bank + 2) * n_pad],
-                i + 1,
-                centres,
-                gen[G_INVW2],
-                with_lag,
-            )
-        th = theta[i * nb_nodes : (i + 1) * nb_nodes]
-        acc = 0.0
-        for m in range(nb_nodes):
-            acc += th[m] * ps[m]
-        nn[i] = acc  # theta_hat_i^T psi_i
-
-    # -- 3. backstepping: nu, alpha, filters, u_rho ------------------------------
-    lk = cfg[C_LK] != 0
-    kappa = 0.0
-    if lk:
-        kappa = lk_damping_gain(n, 1, x_hat, gen[G_KCOEF], gen[G_KMAX])
-    sig[S_KAPPA1] = kappa
-    nu[0] = consensus_error(H, sum_a_yhat, B_pin, x_hat[0], y_r)  # (T1.1)
-    alpha[0] = virtual_control_1(  # (T1.6)
-        H, B_pin, yd_r, F_L, c[0] + kappa, nu[0], nn[0], k[0], y_tilde
-    )
-    for i in range(1, n):
-        if first:
-            varsigma[i] = alpha[i - 1]  # (T1.5) initial condition
-        varsigma_dot = command_filter_rate(alpha[i - 1], varsigma[i], iota[i - 1])
-        nu[i] = x_hat[i] - varsigma[i]  # (T1.2)
-        if lk:
-            kappa = lk_damping_gain(n, i + 1, x_hat, gen[G_KCOEF], gen[G_KMAX])
-        alpha[i] = virtual_control_i(  # (T1.10); (T1.14) at i = n
-            c[i] + kappa, nu[i], nn[i], k[i], y_tilde, varsigma_dot, nu[i - 1]
-        )
-    u_rho = alpha[n - 1]
-
-    # compensated errors (T1.3), (T1.4); DSC: eta = nu
-    for i in range(n):
-        eta[i] = nu[i]
-    if compensated:
-        eta[0] = nu[0] - H * q[0]
-        for i in range(1, n):
-            eta[i] = nu[i] - q[i]
-
-    # -- 4. control: u_d = q_hat u_rho (T1.13), inverse and saturation ----------
-    q_hat = q_hat_blk[0]
-    u_d = q_hat * u_rho
-    u_max = gen[G_UMAX]
-    u = compensate(u_d, u_max, inv_par, inv_st)
-
-    # estimated output velocity (broadcast to out-neighbours)
-    drive = x_hat[1] if n > 1 else u_rho
-    yd_hat = observer_rate(drive, nn[0], k[0], y_tilde)
-    act[0] = u / u_max
-    if act.size >= 2:  # message: (y_hat_j, dy_hat_j/dt, 0, ...) / message_scale
-        act[1] = min(max(x_hat[0] / scale, -1.0), 1.0)
-    if act.size >= 3:
-        act[2] = min(max(yd_hat / scale, -1.0), 1.0)
-    sig[S_URHO] = u_rho
-    sig[S_UD] = u_d
-    sig[S_U] = u
-    sig[S_YTILDE] = y_tilde
-    sig[S_H] = H
-    sig[S_FL] = F_L
-    sig[S_YDHAT] = yd_hat
-
-    # -- 5. forward-Euler updates -----------------------------------------------
-    # NN weights (T1.7), (T1.11), (T1.15)
-    for i in range(n):
-        adapt_weights(
-            theta[i * nb_nodes : (i + 1) * nb_nodes],
-            psi[i * nb_nodes : (i + 1) * nb_nodes],
-            eta[i],
-            lr[i],
-            sigma[i],
-            dt,
-        )
-    # neighbour NN (T1.8)
-    if mode == MODE_NN and H > 0.0:
-        for s in range(cfg[C_DEG]):
-            if np.float64(o[cfg[C_ONB] + s * cfg[C_OSTRIDE]]) > 0.0:
-                adapt_weights(
-                    theta_L[s * n_grid : (s + 1) * n_grid],
-                    psi_L[s * n_grid : (s + 1) * n_grid],
-                    eta[0],
-                    gen[G_LRL] / H,
-                    gen[G_SIGL],
-                    dt,
-                )
-    # adaptive inverse gain (T1.16)
-    q_hat_blk[0] = inverse_gain_step(
-        q_hat,
-        eta[n - 1],
-        u_rho,
-        gen[G_LRRHO],
-        gen[G_SIGRHO],
-        gen[G_QLEAK],
-        gen[G_QMIN],
-        gen[G_QMAX],
-        dt,
-    )
-    # compensation signals (T1.9), (T1.12), (T1.17), old values on the right
-    if compensated:
-        Q_prev = 0.0
-        for i in range(n):
-            q_next = q[i + 1] if i + 1 < n else 0.0
-            if i + 1 < n:
-                rate = compensation_rate(
-                    c[i], q[i], q_next, Q_prev, varsigma[i + 1], alpha[i]
-                )
-            else:
-                rate = compensation_rate(c[i], q[i], 0.0, Q_prev, 0.0, 0.0)
-            Q_prev = H * q[i] if i == 0 else q[i]
-            q[i] += dt * rate
-    # observer (spec 4.3); ascending order reads x_hat_{i+1} before its update
-    for i in range(n):
-        drive = x_hat[i + 1] if i + 1 < n else u_rho
-        x_hat[i] += dt * observer_rate(drive, nn[i], k[i], y_tilde)
-    # command filters (T1.5)
-    for i in range(1, n):
-        varsigma[i] += dt * command_filter_rate(alpha[i - 1], varsigma[i], iota[i - 1])
-
-
 @njit(cache=True, error_model="numpy")
 def atcbaic_step(
     obs: npt.NDArray[np.floating],
@@ -924,6 +794,12 @@ def atcbaic_step(
     cfg: IntArray,
 ) -> None:
     """One control tick of every agent of every env (the only kernel call of act).
+
+    Method-spec 4.6 steps 1-5 for agent j of env b, written out in the loop body:
+    the body calls only leaf functions (no array passed on) and makes no array
+    views, so numba emits no atomic reference counting inside the loops (an
+    agent-level function taking the arrays would cost two atomic updates per
+    array per call; see :class:`StateBlocks`).
 
     Parameters
     ----------
@@ -938,14 +814,285 @@ def atcbaic_step(
     par : ndarray, shape (N, P)
         Packed per-agent parameters.
     cfg : ndarray, int64
-        Configuration header and block tables.
+        Configuration header, block starts and lag list.
     """
+    s = state.reshape(state.size)  # flat views, made once per call
+    p = par.reshape(par.size)
+    n_agents, s_size, p_size = state.shape[1], state.shape[2], par.shape[1]
+    # configuration shared by every agent
+    n_pad = cfg[C_NMAX]
+    M = cfg[C_M]
+    n_banks = cfg[C_NBANKS]
+    nb_nodes = M * n_banks
+    with_lag = cfg[C_WITHLAG] != 0
+    lh, lhl = cfg[C_LH], cfg[C_LHL]
+    g_y, g_v = cfg[C_GY], cfg[C_GV]
+    n_grid = g_y * g_v
+    mode = cfg[C_MODE]
+    compensated = cfg[C_COMP] != 0
+    estimate = cfg[C_YHATK] != 0
+    grid_even = cfg[C_GRIDEVEN] != 0
+    lk = cfg[C_LK] != 0
     for b in range(obs.shape[0]):
         tick = ticks[b]
         first = tick == 0
-        for j in range(obs.shape[1]):
-            out[b, j, :] = 0.0
-            atcbaic_agent(first, tick, obs[b, j], out[b, j], state[b, j], par[j], cfg)
+        slot, slot_L = tick % lh, tick % lhl
+        for j in range(n_agents):
+            # agent j of env b: its blocks in the flat state and parameters
+            S = state_blocks(cfg, (b * n_agents + j) * s_size)
+            P = param_blocks(cfg, j * p_size)
+            gen = P.general
+            n = int(p[gen + G_ORDER])
+            dt = p[gen + G_DT]
+            scale = p[gen + G_MSCALE]
+
+            # -- 1. read the observation -----------------------------------------------
+            y = np.float64(obs[b, j, cfg[C_OY]])
+            B_pin = np.float64(obs[b, j, cfg[C_OLW]])
+            y_r = np.float64(obs[b, j, cfg[C_OYR]])
+            yd_r = np.float64(obs[b, j, cfg[C_OYDR]])
+            if first and cfg[C_OBSINIT] == 1:
+                s[S.x_hat] = y
+
+            # -- own history (y, x_hat_2..n) at t, then lagged regressor inputs --------
+            for i in range(n):
+                value = y if i == 0 else s[S.x_hat + i]
+                s[S.z + i] = value  # row 0 of z: current inputs
+                ring = S.hist + i * lh
+                if first:
+                    ring_fill(s, ring, lh, value)
+                s[ring + slot] = value
+            for bank in range(n_banks):
+                past = lagged_slot(slot, cfg[cfg[C_LAGS] + bank], lh)
+                for i in range(n):
+                    s[S.z + (bank + 1) * n_pad + i] = s[S.hist + i * lh + past]
+
+            # -- neighbours: H_j, sum_k a_jk y_hat_k, F_L ------------------------------
+            H = B_pin
+            sum_a_yhat = 0.0
+            F_L = 0.0
+            tau_L = p[gen + G_TAUL]
+            past_L = lagged_slot(slot_L, cfg[C_LAGL], lhl)
+            h_y, h_v = p[gen + G_HY], p[gen + G_HV]
+            iw_y, iw_v = p[gen + G_INVWY2], p[gen + G_INVWV2]
+            k_y, k_v = p[gen + G_KY], p[gen + G_KV]
+            for sl in range(cfg[C_DEG]):
+                base = cfg[C_ONB] + sl * cfg[C_OSTRIDE]
+                a = np.float64(obs[b, j, base])
+                if a <= 0.0:
+                    continue
+                H += a
+                y_k = np.float64(obs[b, j, base + 1])
+                y_hat_k = (
+                    y_k  # measured output, or the neighbour's y_hat_k if it sends it
+                )
+                if (
+                    estimate and obs[b, j, base + 2] != 0.0
+                ):  # an all-zero message: no packet yet
+                    y_hat_k = np.float64(obs[b, j, base + 2]) * scale
+                sum_a_yhat += a * y_hat_k
+                if mode == MODE_BROADCAST:
+                    F_L -= (
+                        a * np.float64(obs[b, j, base + 3]) * scale
+                    )  # -sum_k a_jk dy_hat_k/dt (4.4)
+                else:
+                    ring = S.hist_L + sl * lhl
+                    if first:
+                        ring_fill(s, ring, lhl, y_k)
+                    s[ring + slot_L] = y_k
+                    v_k = (y_k - s[ring + past_L]) / tau_L
+                    # 1-D factors of this slot's grid, kept for the update (T1.8)
+                    fv = S.grid_factors + sl * (g_v + g_y)
+                    fy = fv + g_v
+                    if grid_even:
+                        l_v, e_v = line_moments(v_k, p, P.grid_v, h_v, g_v)
+                        gaussian_chain(
+                            s, fv, g_v, l_v, e_v * e_v, e_v, 1, h_v, iw_v, k_v
+                        )
+                        l_y, e_y = line_moments(y_k, p, P.grid_y, h_y, g_y)
+                        gaussian_chain(
+                            s, fy, g_y, l_y, e_y * e_y, e_y, 1, h_y, iw_y, k_y
+                        )
+                    else:
+                        gaussian_row(s, fv, v_k, p, P.grid_v, g_v, iw_v)
+                        gaussian_row(s, fy, y_k, p, P.grid_y, g_y, iw_y)
+                    w = S.theta_L + sl * n_grid
+                    F_L = grid_dot(F_L, s, w, fy, fv, a, g_y, g_v)  # theta_L^T psi_L
+
+            # -- 2. observer error and own regressors ----------------------------------
+            y_tilde = y - s[S.x_hat]
+            c0, h, inv_w2 = p[gen + G_C0], p[gen + G_CSTEP], p[gen + G_INVW2]
+            for i in range(n):
+                ps = S.psi + i * nb_nodes
+                th = S.theta_hat + i * nb_nodes
+                n_in = (i + 1) * (2 if with_lag else 1)  # inputs of the bank
+                acc = 0.0
+                for bank in range(n_banks):
+                    l_star, r2, s1 = diagonal_moments(
+                        s, S.z, S.z + (bank + 1) * n_pad, i + 1, with_lag, c0, h, M
+                    )
+                    acc = gaussian_chain_dot(
+                        acc,
+                        s,
+                        ps + bank * M,
+                        M,
+                        l_star,
+                        r2,
+                        s1,
+                        n_in,
+                        h,
+                        inv_w2,
+                        p[P.decay + i],
+                        th + bank * M,
+                    )
+                s[S.nn + i] = acc  # theta_hat_i^T psi_i
+
+            # -- 3. backstepping: nu, alpha, filters, u_rho ----------------------------
+            kappa = 0.0
+            if lk:
+                kappa = lk_damping_gain(
+                    n, 1, s, S.x_hat, p[gen + G_KCOEF], p[gen + G_KMAX]
+                )
+            s[S.signals + S_KAPPA1] = kappa
+            nu, alpha, eta, nn = S.nu, S.alpha, S.eta, S.nn
+            x_hat, varsigma, q = S.x_hat, S.varsigma, S.q
+            c, k, iota = P.c, P.k, P.iota
+            s[nu] = consensus_error(H, sum_a_yhat, B_pin, s[x_hat], y_r)  # (T1.1)
+            s[alpha] = virtual_control_1(  # (T1.6)
+                H, B_pin, yd_r, F_L, p[c] + kappa, s[nu], s[nn], p[k], y_tilde
+            )
+            for i in range(1, n):
+                if first:
+                    s[varsigma + i] = s[alpha + i - 1]  # (T1.5) initial condition
+                varsigma_dot = command_filter_rate(
+                    s[alpha + i - 1], s[varsigma + i], p[iota + i - 1]
+                )
+                s[nu + i] = s[x_hat + i] - s[varsigma + i]  # (T1.2)
+                if lk:
+                    kappa = lk_damping_gain(
+                        n, i + 1, s, x_hat, p[gen + G_KCOEF], p[gen + G_KMAX]
+                    )
+                s[alpha + i] = virtual_control_i(  # (T1.10); (T1.14) at i = n
+                    p[c + i] + kappa,
+                    s[nu + i],
+                    s[nn + i],
+                    p[k + i],
+                    y_tilde,
+                    varsigma_dot,
+                    s[nu + i - 1],
+                )
+            u_rho = s[alpha + n - 1]
+
+            # compensated errors (T1.3), (T1.4); DSC: eta = nu
+            for i in range(n):
+                s[eta + i] = s[nu + i]
+            if compensated:
+                s[eta] = s[nu] - H * s[q]
+                for i in range(1, n):
+                    s[eta + i] = s[nu + i] - s[q + i]
+
+            # -- 4. control: u_d = q_hat u_rho (T1.13), inverse and saturation ---------
+            q_hat = s[S.q_hat]
+            u_d = q_hat * u_rho
+            u_max = p[gen + G_UMAX]
+            u = compensate(u_d, u_max, p, P.inverse, s, S.inverse)
+
+            # estimated output velocity (broadcast to out-neighbours)
+            drive = s[x_hat + 1] if n > 1 else u_rho
+            yd_hat = observer_rate(drive, s[nn], p[k], y_tilde)
+            out[b, j, 0] = u / u_max
+            for m in range(1, out.shape[2]):
+                out[b, j, m] = 0.0
+            if (
+                out.shape[2] >= 2
+            ):  # message: (y_hat_j, dy_hat_j/dt, 0, ...) / message_scale
+                out[b, j, 1] = min(max(s[x_hat] / scale, -1.0), 1.0)
+            if out.shape[2] >= 3:
+                out[b, j, 2] = min(max(yd_hat / scale, -1.0), 1.0)
+            sig = S.signals
+            s[sig + S_URHO] = u_rho
+            s[sig + S_UD] = u_d
+            s[sig + S_U] = u
+            s[sig + S_YTILDE] = y_tilde
+            s[sig + S_H] = H
+            s[sig + S_FL] = F_L
+            s[sig + S_YDHAT] = yd_hat
+
+            # -- 5. forward-Euler updates ----------------------------------------------
+            # NN weights (T1.7), (T1.11), (T1.15)
+            for i in range(n):
+                adapt_weights(
+                    s,
+                    S.theta_hat + i * nb_nodes,
+                    S.psi + i * nb_nodes,
+                    nb_nodes,
+                    s[eta + i],
+                    p[P.lr + i],
+                    p[P.sigma + i],
+                    dt,
+                )
+            # neighbour NN (T1.8)
+            if mode == MODE_NN and H > 0.0:
+                for sl in range(cfg[C_DEG]):
+                    a = np.float64(obs[b, j, cfg[C_ONB] + sl * cfg[C_OSTRIDE]])
+                    if a > 0.0:
+                        fv = S.grid_factors + sl * (g_v + g_y)
+                        grid_adapt(
+                            s,
+                            S.theta_L + sl * n_grid,
+                            fv + g_v,
+                            fv,
+                            a,
+                            g_y,
+                            g_v,
+                            s[eta],
+                            p[gen + G_LRL] / H,
+                            p[gen + G_SIGL],
+                            dt,
+                        )
+            # adaptive inverse gain (T1.16)
+            eta_n = s[eta + n - 1]
+            s[S.q_hat] = inverse_gain_step(
+                q_hat,
+                eta_n,
+                u_rho,
+                p[gen + G_LRRHO],
+                p[gen + G_SIGRHO],
+                p[gen + G_QLEAK],
+                p[gen + G_QMIN],
+                p[gen + G_QMAX],
+                dt,
+            )
+            # adaptive backlash inverse (controllers.adaptive_inverse; no-op if fixed)
+            adapt(eta_n, dt, p, P.inverse, s, S.inverse)
+            # compensation signals (T1.9), (T1.12), (T1.17), old values on the right
+            if compensated:
+                Q_prev = 0.0
+                for i in range(n):
+                    if i + 1 < n:
+                        rate = compensation_rate(
+                            p[c + i],
+                            s[q + i],
+                            s[q + i + 1],
+                            Q_prev,
+                            s[varsigma + i + 1],
+                            s[alpha + i],
+                        )
+                    else:
+                        rate = compensation_rate(
+                            p[c + i], s[q + i], 0.0, Q_prev, 0.0, 0.0
+                        )
+                    Q_prev = H * s[q] if i == 0 else s[q + i]
+                    s[q + i] += dt * rate
+            # observer (spec 4.3); ascending order reads x_hat_{i+1} before its update
+            for i in range(n):
+                drive = s[x_hat + i + 1] if i + 1 < n else u_rho
+                s[x_hat + i] += dt * observer_rate(drive, s[nn + i], p[k + i], y_tilde)
+            # command filters (T1.5)
+            for i in range(1, n):
+                s[varsigma + i] += dt * command_filter_rate(
+                    s[alpha + i - 1], s[varsigma + i], p[iota + i - 1]
+                )
         ticks[b] = tick + 1
 
 
@@ -1035,6 +1182,7 @@ class Atcbaic(PackedController):
         lhl = lag_L + 1 if prm.neighbour == "nn" else 1
         nb_nodes = M * n_banks
 
+        g_y, g_v = len(prm.grid_y), len(prm.grid_v)
         self.state_layout = BlockLayout(
             _STATE_BLOCKS,
             (
@@ -1045,7 +1193,6 @@ class Atcbaic(PackedController):
                 n_pad * nb_nodes,  # theta_hat
                 deg * n_grid,  # theta_L
                 n_pad * nb_nodes,  # psi
-                deg * n_grid,  # psi_L
                 (1 + n_banks) * n_pad,  # z: current row, one lagged row per bank
                 n_pad * lh,  # hist
                 deg * lhl,  # hist_L
@@ -1055,26 +1202,27 @@ class Atcbaic(PackedController):
                 n_pad,  # nn
                 len(_SIGNALS),  # signals
                 INV_STATE_SIZE,  # inverse
+                deg * (g_v + g_y),  # grid_factors
             ),
         )
         self.param_layout = BlockLayout(
             _PARAM_BLOCKS,
             (
                 len(_GENERAL),
-                n_pad,
-                n_pad,
-                n_pad,
-                n_pad,
-                n_pad,
-                M,
-                len(prm.grid_y),
-                len(prm.grid_v),
+                n_pad,  # c
+                n_pad,  # k
+                n_pad,  # iota
+                n_pad,  # lr
+                n_pad,  # sigma
+                n_pad,  # decay
+                g_y,
+                g_v,
                 INV_PARAM_SIZE,
             ),
         )
-        stab = self.state_layout.table().reshape(-1)
-        ptab = self.param_layout.table().reshape(-1)
-        cfg = np.zeros(C_HEADER + stab.size + ptab.size + n_banks, dtype=np.int64)
+        starts_s = self.state_layout.table()[:, 0]
+        starts_p = self.param_layout.table()[:, 0]
+        cfg = np.zeros(C_HEADER + starts_s.size + starts_p.size + n_banks, np.int64)
         cfg[C_NMAX] = n_pad
         cfg[C_M] = M
         cfg[C_NBANKS] = n_banks
@@ -1083,7 +1231,8 @@ class Atcbaic(PackedController):
         cfg[C_LHL] = lhl
         cfg[C_LAGL] = lag_L
         cfg[C_DEG] = deg
-        cfg[C_G] = n_grid
+        cfg[C_GY], cfg[C_GV] = g_y, g_v
+        cfg[C_GRIDEVEN] = int(evenly_spaced(prm.grid_y) and evenly_spaced(prm.grid_v))
         cfg[C_MODE] = NEIGHBOUR_MODES.index(prm.neighbour)
         cfg[C_YHATK] = int(self.uses_neighbour_estimates)
         cfg[C_COMP] = int(prm.compensation)
@@ -1095,18 +1244,31 @@ class Atcbaic(PackedController):
         cfg[C_OYDR] = lay.YD_REF
         cfg[C_ONB] = lay.NEIGHBOURS
         cfg[C_OSTRIDE] = lay.neighbour_stride
-        cfg[C_MD] = ctx.message_dim
         cfg[C_STAB] = C_HEADER
-        cfg[C_PTAB] = C_HEADER + stab.size
-        cfg[C_LAGS] = C_HEADER + stab.size + ptab.size
-        cfg[C_HEADER : C_HEADER + stab.size] = stab
-        cfg[C_HEADER + stab.size : C_HEADER + stab.size + ptab.size] = ptab
+        cfg[C_PTAB] = C_HEADER + starts_s.size
+        cfg[C_LAGS] = C_HEADER + starts_s.size + starts_p.size
+        cfg[cfg[C_STAB] : cfg[C_PTAB]] = starts_s
+        cfg[cfg[C_PTAB] : cfg[C_LAGS]] = starts_p
         cfg[cfg[C_LAGS] : cfg[C_LAGS] + n_banks] = lag_ticks
 
         self.q0 = np.array([1.0 / nom.gain for nom in ctx.nominal])
         par = np.zeros((ctx.num_agents, self.param_layout.size))
         pl = self.param_layout
         kappa_coef = prm.lk_rho_bar**2 / (2.0 * prm.lk_eps * (1.0 - prm.lk_tau_dot_max))
+        centres = diagonal_centres(M, prm.rbf_span)
+        c_step = spacing(centres)
+        inv_w2 = 1.0 / prm.rbf_width**2
+        inputs_per_state = 2 if with_lag else 1
+        decay = np.array(
+            [
+                chain_decay(inputs_per_state * i, c_step, inv_w2)
+                for i in range(1, n_pad + 1)
+            ]
+        )
+        inv_wy2 = 1.0 / prm.grid_width_y**2
+        inv_wv2 = 1.0 / prm.grid_width_v**2
+        h_y, h_v = spacing(prm.grid_y), spacing(prm.grid_v)
+        adaptive = self.adaptive_inverse_design
         for j, nom in enumerate(ctx.nominal):
             row = par[j]
             g = row[pl.slice("general")]
@@ -1124,11 +1286,15 @@ class Atcbaic(PackedController):
             g[G_LRL], g[G_SIGL] = prm.lr_L, prm.sigma_L
             g[G_LRRHO], g[G_SIGRHO] = prm.lr_rho, prm.sigma_rho
             g[G_KCOEF], g[G_KMAX] = kappa_coef, prm.lk_kappa_max
-            g[G_INVW2] = 1.0 / prm.rbf_width**2
-            g[G_INVWY2] = 1.0 / prm.grid_width_y**2
-            g[G_INVWV2] = 1.0 / prm.grid_width_v**2
+            g[G_INVW2] = inv_w2
+            g[G_INVWY2] = inv_wy2
+            g[G_INVWV2] = inv_wv2
             g[G_TAUL] = lag_L * dt
             g[G_DT], g[G_UMAX], g[G_MSCALE] = dt, ctx.u_max, ctx.message_scale
+            g[G_C0], g[G_CSTEP] = centres[0], c_step
+            g[G_HY], g[G_HV] = h_y, h_v
+            g[G_KY] = chain_decay(1, h_y, inv_wy2)
+            g[G_KV] = chain_decay(1, h_v, inv_wv2)
             row[pl.slice("c")] = prm.c
             kk = np.zeros(n_pad)
             kk[: nom.order] = prm.observer_gains(nom.order)
@@ -1136,7 +1302,7 @@ class Atcbaic(PackedController):
             row[pl.slice("iota")] = prm.iota
             row[pl.slice("lr")] = prm.lr
             row[pl.slice("sigma")] = prm.sigma
-            row[pl.slice("centres")] = diagonal_centres(M, prm.rbf_span)
+            row[pl.slice("decay")] = decay
             row[pl.slice("grid_y")] = prm.grid_y
             row[pl.slice("grid_v")] = prm.grid_v
             row[pl.slice("inverse")] = inverse_params(
@@ -1144,6 +1310,7 @@ class Atcbaic(PackedController):
                 enabled=prm.backlash_compensation,
                 eps_inv=prm.eps_inv,
                 eps_p_factor=prm.pi_eps_factor,
+                adaptive=adaptive,
             )
         sl = self.state_layout
         initial = np.zeros((ctx.num_agents, sl.size))
@@ -1151,6 +1318,13 @@ class Atcbaic(PackedController):
             initial[j, sl.slice("q_hat")] = self.q0[j]  # q_hat(0) = q0 (3.4)
             inverse_reset(initial[j, sl.slice("inverse")], par[j, pl.slice("inverse")])
         super().__init__(ctx, name, atcbaic_step, sl, initial, par, cfg)
+
+    @property
+    def adaptive_inverse_design(self) -> AdaptiveInverseDesign | None:
+        """The adaptive backlash inverse's design, or None for the fixed inverse."""
+        if not (self.params.adaptive_inverse and self.params.backlash_compensation):
+            return None
+        return self.params.adaptive_inverse_design()
 
     @property
     def uses_neighbour_estimates(self) -> bool:

@@ -9,9 +9,12 @@ comparison between the adaptive controllers, the baselines and learned policies
 fair (style guide rule 32).
 
 The compiled kernels take few, packed arguments: numba's dispatcher costs about
-85 ns per array argument on the dev machine, a noticeable share of a 5 us control
-tick. :class:`BlockLayout` names the blocks of such a packed float64 vector, so
-kernels address ``x_hat``, ``theta_hat``, ... by block id instead of bare offsets.
+85 ns per array argument on the dev machine (and several microseconds for a tuple
+or NamedTuple of arrays), a noticeable share of a 1 us control tick.
+:class:`BlockLayout` names the blocks of such a packed float64 vector; a kernel
+receives the block starts (in its int64 ``cfg``) and indexes the flat row,
+``row[start + i]``: a numba array view would cost two atomic reference-count
+updates each.
 """
 
 from __future__ import annotations
@@ -23,7 +26,6 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 
 from masenv.config import NominalAgent, Scenario
 from masenv.obs import ObsLayout
@@ -34,7 +36,6 @@ __all__ = [
     "ControlContext",
     "Controller",
     "PackedController",
-    "block",
     "check_finite",
     "check_nonneg",
     "check_positive",
@@ -197,16 +198,6 @@ class BlockLayout:
         i = self.names.index(name)
         start = int(sum(self.sizes[:i]))
         return slice(start, start + self.sizes[i])
-
-
-@njit(cache=True, inline="always")
-def block(vec: FloatArray, cfg: IntArray, base: int, blk: int) -> FloatArray:
-    """View of block ``blk`` of a packed vector.
-
-    ``cfg[base:]`` holds the flattened :meth:`BlockLayout.table` of the vector:
-    block ``blk`` spans ``vec[cfg[base + 2 blk] : cfg[base + 2 blk + 1]]``.
-    """
-    return vec[cfg[base + 2 * blk] : cfg[base + 2 * blk + 1]]
 
 
 #: Signature of a packed controller kernel: (obs, out, state, ticks, par, cfg).

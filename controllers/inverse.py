@@ -60,8 +60,11 @@ from masenv.types import FloatArray
 __all__ = [
     "EPS_INV",
     "EPS_P_FACTOR",
+    "backlash_inverse_command",
     "backlash_inverse_step",
     "hysteresis_inverse",
+    "model_backlash_step",
+    "model_play_step",
     "pi_inverse_params",
     "pi_inverse_step",
 ]
@@ -134,14 +137,54 @@ def backlash_inverse_step(
     w_hat : float
         Updated internal model output :math:`\hat{w}_k`.
     """
-    if u_d > w_hat_prev + eps:
-        u = u_d / m_hat + b_r_hat  # drive up along the right line
-    elif u_d < w_hat_prev - eps:
-        u = u_d / m_hat + b_l_hat  # drive down along the left line
-    else:
-        u = u_prev  # inside the dead-band: hold
+    u = backlash_inverse_command(u_d, w_hat_prev, u_prev, m_hat, b_r_hat, b_l_hat, eps)
     w_hat = backlash_step(w_hat_prev, u, m_hat, b_r_hat, b_l_hat)
     return u, w_hat
+
+
+@njit(cache=True, inline="always")
+def backlash_inverse_command(
+    u_d: float,
+    w_hat_prev: float,
+    u_prev: float,
+    m_hat: float,
+    b_r_hat: float,
+    b_l_hat: float,
+    eps: float,
+) -> float:
+    """The command of :func:`backlash_inverse_step` (before its model update)."""
+    if u_d > w_hat_prev + eps:
+        return u_d / m_hat + b_r_hat  # drive up along the right line
+    if u_d < w_hat_prev - eps:
+        return u_d / m_hat + b_l_hat  # drive down along the left line
+    return u_prev  # inside the dead-band: hold
+
+
+@njit(cache=True, inline="always")
+def model_backlash_step(
+    w_prev: float, u: float, m: float, b_r: float, b_l: float
+) -> float:
+    """The compensator's backlash model, :func:`masenv.actuators.backlash_step`.
+
+    The same update, written here so that numba inlines it into the compensator
+    (a call to another compiled function would make the compensator keep two
+    atomic reference-count updates per array argument per tick); tested equal to
+    the simulator's.
+    """
+    w_up = m * (u - b_r)
+    w_lo = m * (u - b_l)
+    if w_prev < w_up:
+        return w_up
+    if w_prev > w_lo:
+        return w_lo
+    return w_prev
+
+
+@njit(cache=True, inline="always")
+def model_play_step(z_prev: float, v: float, r: float) -> float:
+    """Inlinable copy of :func:`masenv.actuators.play_step` (see
+    :func:`model_backlash_step`)."""
+    return min(max(v - r, z_prev), v + r)
 
 
 def pi_inverse_params(
@@ -282,7 +325,7 @@ def pi_inverse_step(
     return u
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def hysteresis_inverse(u_d: float, c: float) -> float:
     r"""Invert the linear part of backlash-like hysteresis.
 

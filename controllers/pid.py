@@ -42,7 +42,6 @@ from controllers.base import (
     BlockLayout,
     ControlContext,
     PackedController,
-    block,
     check_nonneg,
     check_positive,
 )
@@ -108,7 +107,7 @@ S_E, S_INT, S_EF, S_UD, S_U = range(len(_SIGNALS))
 _PARAMS = ("kp", "ki", "kd", "t_f", "filter_gain", "dt", "u_max")
 P_KP, P_KI, P_KD, P_TF, P_LAMBDA, P_DT, P_UMAX = range(len(_PARAMS))
 P_INV = len(_PARAMS)
-# cfg: obs indices, then the state block table
+# cfg: obs indices, then the start of each state block
 C_OY, C_OLW, C_OYR, C_ONB, C_OSTRIDE, C_DEG, C_STAB = range(7)
 
 
@@ -143,34 +142,38 @@ def pid_step(
     cfg: IntArray,
 ) -> None:
     """One tick of the consensus PID for every agent of every env."""
-    sb = cfg[C_STAB]
+    sig = cfg[C_STAB]  # start of the "signals" state block
+    inv = cfg[C_STAB + 1]  # start of the "inverse" state block
     for b in range(obs.shape[0]):
         first = ticks[b] == 0
         for j in range(obs.shape[1]):
             o = obs[b, j]
             p = par[j]
-            sig = block(state[b, j], cfg, sb, S_BLK)
-            inv_st = block(state[b, j], cfg, sb, INV_BLK)
+            s = state[b, j]
             y = np.float64(o[cfg[C_OY]])
             B_pin = np.float64(o[cfg[C_OLW]])
             H = B_pin
             sum_a_y = 0.0
-            for s in range(cfg[C_DEG]):
-                base = cfg[C_ONB] + s * cfg[C_OSTRIDE]
+            for sl in range(cfg[C_DEG]):
+                base = cfg[C_ONB] + sl * cfg[C_OSTRIDE]
                 a = np.float64(o[base])
                 if a > 0.0:
                     H += a
                     sum_a_y += a * np.float64(o[base + 1])
             e = consensus_output_error(H, sum_a_y, B_pin, y, np.float64(o[cfg[C_OYR]]))
             if first:
-                sig[S_EF] = e  # no derivative kick at t = 0
-            u_d = pid_law(e, sig[S_INT], sig[S_EF], p[P_KP], p[P_KI], p[P_KD], p[P_TF])
-            u = compensate(u_d, p[P_UMAX], p[P_INV:], inv_st)
-            out[b, j, :] = 0.0
-            out[b, j, 0] = u / p[P_UMAX]
-            sig[S_E], sig[S_UD], sig[S_U] = e, u_d, u
-            sig[S_INT] += p[P_DT] * e
-            sig[S_EF] += p[P_LAMBDA] * (e - sig[S_EF])  # exact ZOH filter step
+                s[sig + S_EF] = e  # no derivative kick at t = 0
+            u_d = pid_law(
+                e, s[sig + S_INT], s[sig + S_EF], p[P_KP], p[P_KI], p[P_KD], p[P_TF]
+            )
+            u = compensate(u_d, p[P_UMAX], p, P_INV, s, inv)
+            act = out[b, j]
+            act[0] = u / p[P_UMAX]
+            for m in range(1, act.size):
+                act[m] = 0.0
+            s[sig + S_E], s[sig + S_UD], s[sig + S_U] = e, u_d, u
+            s[sig + S_INT] += p[P_DT] * e
+            s[sig + S_EF] += p[P_LAMBDA] * (e - s[sig + S_EF])  # exact ZOH filter step
         ticks[b] += 1
 
 
@@ -194,13 +197,12 @@ class Pid(PackedController):
         prm = self.params
         lay = ctx.layout
         sl = BlockLayout(_STATE_BLOCKS, (len(_SIGNALS), INV_STATE_SIZE))
-        stab = sl.table().reshape(-1)
-        cfg = np.zeros(C_STAB + 1 + stab.size, dtype=np.int64)
+        starts = sl.table()[:, 0]
+        cfg = np.zeros(C_STAB + starts.size, dtype=np.int64)
         cfg[C_OY], cfg[C_OLW], cfg[C_OYR] = lay.Y, lay.LEADER_WEIGHT, lay.Y_REF
         cfg[C_ONB], cfg[C_OSTRIDE] = lay.NEIGHBOURS, lay.neighbour_stride
         cfg[C_DEG] = lay.max_in_degree
-        cfg[C_STAB] = C_STAB + 1  # the state block table follows the header
-        cfg[C_STAB + 1 :] = stab
+        cfg[C_STAB:] = starts  # "signals", "inverse"
         par = np.zeros((ctx.num_agents, P_INV + INV_PARAM_SIZE))
         for j, nom in enumerate(ctx.nominal):
             i = nom.order - 1

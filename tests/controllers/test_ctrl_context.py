@@ -106,7 +106,14 @@ def test_true_plant_does_not_change_the_controller(name: str) -> None:
 
 
 def test_registry() -> None:
-    assert controllers.names() == ["atcbaic", "atcbaic-nocomp", "lk", "dsc", "pid"]
+    assert controllers.names() == [
+        "atcbaic",
+        "atcbaic-nocomp",
+        "lk",
+        "dsc",
+        "pid",
+        "atcbaic-adaptive-inverse",
+    ]
     ctx = ControlContext.from_scenario(design_rate("default"))
     with pytest.raises(ValueError, match="unknown controller"):
         controllers.make("nope", ctx)

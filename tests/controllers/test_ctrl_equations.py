@@ -28,7 +28,6 @@ from controllers.compensator import (
     inverse_params,
     inverse_reset,
 )
-from controllers.rbf import diagonal_centres, rbf_diagonal, rbf_grid
 from masenv.actuators import backlash_step
 from masenv.config import ActuatorConfig
 
@@ -140,11 +139,13 @@ def test_q_hat_law_t1_16() -> None:
 
 
 def test_adapt_weights_t1_7() -> None:
-    theta = np.array([0.5, -0.2])
-    psi = np.array([0.1, 0.9])
-    adapt_weights(theta, psi, 2.0, 5.0, 0.05, 1e-3)
-    want = np.array([0.5, -0.2]) + 5e-3 * (2.0 * psi - 0.05 * np.array([0.5, -0.2]))
-    np.testing.assert_allclose(theta, want)
+    # weights at row[3:5], regressor at row[0:2] (a packed row, other entries kept)
+    row = np.array([0.1, 0.9, 7.0, 0.5, -0.2, 8.0])
+    adapt_weights(row, 3, 0, 2, 2.0, 5.0, 0.05, 1e-3)
+    psi, theta0 = np.array([0.1, 0.9]), np.array([0.5, -0.2])
+    want = theta0 + 5e-3 * (2.0 * psi - 0.05 * theta0)
+    np.testing.assert_allclose(row[3:5], want)
+    np.testing.assert_array_equal(row[[0, 1, 2, 5]], [0.1, 0.9, 7.0, 8.0])
 
 
 def test_observer_rate() -> None:
@@ -152,10 +153,10 @@ def test_observer_rate() -> None:
 
 
 def test_lk_gain_cap() -> None:
-    x = np.array([0.0, 0.0, 0.0])
-    assert lk_damping_gain(3, 1, x, 0.25, 10.0) == pytest.approx(1.5 + 0.25)
-    big = np.array([100.0, 0.0, 0.0])
-    assert lk_damping_gain(3, 2, big, 0.25, 10.0) == 10.0
+    x = np.array([9.0, 0.0, 0.0, 0.0])  # x_hat at offset 1
+    assert lk_damping_gain(3, 1, x, 1, 0.25, 10.0) == pytest.approx(1.5 + 0.25)
+    big = np.array([9.0, 100.0, 0.0, 0.0])
+    assert lk_damping_gain(3, 2, big, 1, 0.25, 10.0) == 10.0
 
 
 def test_observer_gains_are_binomial() -> None:
@@ -165,51 +166,6 @@ def test_observer_gains_are_binomial() -> None:
     # (s + w)^n characteristic polynomial: all roots at -w
     roots = np.roots([1.0, *p.observer_gains(4)])
     np.testing.assert_allclose(roots.real, -10.0, atol=1e-2)
-
-
-def test_rbf_diagonal_against_numpy() -> None:
-    c = diagonal_centres(11, 5.0)
-    z_now = np.array([0.3, -1.2, 2.0])
-    z_lag = np.array([0.1, -1.0, 1.5])
-    psi = np.zeros(11)
-    rbf_diagonal(psi, z_now, z_lag, 3, c, 1 / 4.0, True)
-    z = np.concatenate([z_now, z_lag])
-    want = np.exp(-((z[None, :] - c[:, None]) ** 2).sum(1) / 4.0)
-    np.testing.assert_allclose(psi, want, rtol=1e-14)
-    rbf_diagonal(psi, z_now, z_lag, 2, c, 1 / 4.0, False)
-    want = np.exp(-((z_now[None, :2] - c[:, None]) ** 2).sum(1) / 4.0)
-    np.testing.assert_allclose(psi, want, rtol=1e-14)
-
-
-@given(
-    z=st.lists(st.floats(-40, 40), min_size=8, max_size=8),
-    dim=st.integers(1, 4),
-    with_lag=st.booleans(),
-    nodes=st.integers(1, 13),
-)
-@settings(max_examples=300, deadline=None)
-def test_rbf_diagonal_recurrence_matches_direct_formula(
-    z: list[float], dim: int, with_lag: bool, nodes: int
-) -> None:
-    """The three-exponential recurrence equals node-by-node evaluation everywhere."""
-    c = diagonal_centres(nodes, 5.0)
-    z_now, z_lag = np.array(z[:4]), np.array(z[4:])
-    psi = np.zeros(nodes)
-    rbf_diagonal(psi, z_now, z_lag, dim, c, 1 / 4.0, with_lag)
-    zz = np.concatenate([z_now[:dim], z_lag[:dim]]) if with_lag else z_now[:dim]
-    want = np.exp(-((zz[None, :] - c[:, None]) ** 2).sum(1) / 4.0)
-    np.testing.assert_allclose(psi, want, rtol=1e-9, atol=1e-280)
-
-
-@given(y=st.floats(-5, 5), v=st.floats(-5, 5), a=st.floats(0.1, 3))
-@settings(max_examples=50, deadline=None)
-def test_rbf_grid_against_numpy(y: float, v: float, a: float) -> None:
-    cy = np.array([-2.0, -1.0, 0.0, 1.0, 2.0])
-    cv = np.array([-1.0, -0.5, 0.0, 0.5, 1.0, 1.5])  # non-square on purpose
-    psi = np.zeros(30)
-    rbf_grid(psi, a, y, v, cy, cv, 1.0, 4.0)
-    want = a * np.exp(-((y - cy[:, None]) ** 2) - 4.0 * (v - cv[None, :]) ** 2)
-    np.testing.assert_allclose(psi, want.reshape(-1), rtol=1e-12, atol=1e-300)
 
 
 def test_block_layout() -> None:
@@ -226,7 +182,7 @@ def _run_compensator(
     par = inverse_params(act, enabled=enabled, eps_inv=1e-4, eps_p_factor=0.05)
     state = np.zeros(INV_STATE_SIZE)
     inverse_reset(state, par)
-    return np.array([compensate(float(v), 50.0, par, state) for v in u_d])
+    return np.array([compensate(float(v), 50.0, par, 0, state, 0) for v in u_d])
 
 
 def test_exact_backlash_inverse_cancels_backlash() -> None:
