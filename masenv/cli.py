@@ -317,6 +317,25 @@ def _add_bench(sub: SubParsers) -> None:
     p.set_defaults(handler=cli)
 
 
+# --------------------------------------------------------------------------- sweep
+@register_command
+def _add_sweep(sub: SubParsers) -> None:
+    from train.sweep import add_arguments, cli  # no ray: the engine imports it
+
+    p = sub.add_parser(
+        "sweep",
+        help="benchmark a grid of scenarios x controller parameters on Ray",
+        description="Run masenv bench at every point of a grid (scenarios x "
+        "--set parameter values) as one pool of seed-chunk tasks on a local or "
+        "joined Ray cluster. Finished tasks are stored one by one in OUT/store, "
+        "so rerunning the same command resumes; OUT/results holds each point's "
+        "bench results (results.json/.md/.csv, bit-identical per seed to the "
+        "serial bench) and summary.md/.csv/index.json across the grid.",
+    )
+    add_arguments(p)
+    p.set_defaults(handler=cli)
+
+
 # --------------------------------------------------------------------------- train
 @register_command
 def _add_train(sub: SubParsers) -> None:

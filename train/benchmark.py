@@ -1224,7 +1224,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
-def _seeds_from_args(args: argparse.Namespace) -> tuple[tuple[int, ...], str]:
+def seeds_from_args(args: argparse.Namespace) -> tuple[tuple[int, ...], str]:
+    """The seeds of ``--seeds`` / ``--num-seeds`` and how they were given."""
     if args.seeds is not None:
         return parse_seeds(args.seeds), f"--seeds {args.seeds}"
     count = 5 if args.num_seeds is None else args.num_seeds
@@ -1241,8 +1242,8 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
     Every check that does not need a simulation runs here or in :func:`plan`,
     which the CLI calls before any work; errors are :class:`BenchError`.
     """
-    seeds, seeds_text = _seeds_from_args(args)
-    policies = _policy_args(args.policy)
+    seeds, seeds_text = seeds_from_args(args)
+    policies = policy_args(args.policy)
     options = _option_args(args.set)
     names = args.controllers
     if names is None:
@@ -1333,7 +1334,7 @@ def _option_args(items: Sequence[str]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def _policy_args(paths: Sequence[str]) -> dict[str, str]:
+def policy_args(paths: Sequence[str]) -> dict[str, str]:
     """Map ``--policy`` paths to their rows by the kind stored in each bundle.
 
     Every bundle is loaded here, before any simulation.
@@ -1348,6 +1349,9 @@ def _policy_args(paths: Sequence[str]) -> dict[str, str]:
             )
         out[kind] = path
     return out
+
+
+_policy_args = policy_args  # the name before masenv sweep shared it
 
 
 def golden_document() -> dict[str, Any]:

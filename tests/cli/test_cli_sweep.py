@@ -1,0 +1,232 @@
+"""``masenv sweep`` with the in-process engine: equal to the serial bench, resumes.
+
+The Ray engine is tested in ``tests/ray/test_sweep.py``; everything here runs
+without Ray. Each grid point's files are compared with what ``masenv bench``
+writes when run with that point's own bench command.
+"""
+
+from __future__ import annotations
+
+import json
+import shlex
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from masenv.cli import main
+from train import benchmark
+from train import sweep as sweep_mod
+from train.sweep_engines import LocalEngine
+from train.sweep_grid import Axis, SweepConfig, plan_sweep
+from train.sweep_store import ResultStore
+
+GRID = [
+    "--scenarios",
+    "default,comm-delay",
+    "--controllers",
+    "atcbaic,pid",
+    "--set",
+    "atcbaic.iota=0.01,0.05",
+    "--seeds",
+    "3,0,7",
+    "--chunk-size",
+    "2",
+    "--horizon",
+    "1",
+    "--no-progress",
+]
+
+
+class Tripwire(AssertionError):
+    """Raised if the sweep starts simulating although its inputs are invalid."""
+
+
+def _bench_files(command: str, out: Path) -> dict[str, str]:
+    """Run a point's bench command serially; its results.csv and results.md."""
+    argv = [*shlex.split(command)[1:], "--out", str(out), "--no-figures"]
+    assert main([*argv, "--no-progress"]) == 0
+    return {n: (out / n).read_text() for n in ("results.csv", "results.md")}
+
+
+@pytest.fixture(scope="module")
+def local_sweep(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("sweep") / "out"
+    assert main(["sweep", *GRID, "--engine", "local", "--out", str(out)]) == 0
+    return out
+
+
+def test_every_point_equals_its_serial_bench(
+    local_sweep: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    index = json.loads((local_sweep / "results" / "index.json").read_text())
+    assert len(index["points"]) == 4
+    assert index["tasks_total"] == 2 * 2 * 2 + 2 * 2  # atcbaic per iota, pid shared
+    for point in index["points"]:
+        serial = _bench_files(point["bench_command"], tmp_path / point["dir"])
+        here = local_sweep / "results" / point["dir"]
+        for name, text in serial.items():
+            assert (here / name).read_text() == text, (point["dir"], name)
+        doc = json.loads((here / "results.json").read_text())
+        assert doc["tasks"] == point["tasks"]
+        assert doc["scenario_source"] == point["scenario"]
+    capsys.readouterr()
+
+
+def test_summary_rows_are_the_point_means(local_sweep: Path) -> None:
+    res = local_sweep / "results"
+    index = json.loads((res / "index.json").read_text())
+    rows = index["summary"]
+    assert len(rows) == 4 * 2
+    for row in rows:
+        doc = json.loads((res / row["dir"] / "results.json").read_text())
+        agents = doc["controllers"][row["controller"]]["agents"]
+        rms = np.mean([np.mean(a["rms"]["per_seed"]) for a in agents.values()])
+        assert row["rms"] == pytest.approx(rms, rel=1e-12)
+    csv_lines = (res / "summary.csv").read_text().splitlines()
+    assert csv_lines[0].startswith("point,dir,scenario,atcbaic.iota,controller,")
+    n_metrics = len(benchmark.METRICS)
+    assert len(csv_lines) == 1 + 4 * 2 * 5 * n_metrics  # points x ctrl x agents x m
+    table = (res / "summary.md").read_text()
+    assert table.count("\n| [") == 8
+
+
+def test_rerun_reads_everything_from_the_store(
+    local_sweep: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    before = {p.name: p.stat().st_mtime_ns for p in (local_sweep / "store").iterdir()}
+    assert main(["sweep", *GRID, "--engine", "local", "--out", str(local_sweep)]) == 0
+    out = capsys.readouterr().out
+    assert "0 tasks run on local" in out
+    assert "12 from the store" in out
+    after = {p.name: p.stat().st_mtime_ns for p in (local_sweep / "store").iterdir()}
+    assert after == before  # nothing rewritten
+
+
+def _plan(out: Path) -> tuple[SweepConfig, object]:
+    cfg = SweepConfig(
+        scenarios=("default",),
+        controllers=("atcbaic", "pid"),
+        axes=(Axis("atcbaic", "iota", (0.01, 0.05)),),
+        seeds=(0, 1, 2, 3),
+        chunk_size=1,
+        horizon=0.5,
+        out=str(out),
+    )
+    return cfg, plan_sweep(cfg)
+
+
+class _StopAfter:
+    """Progress callback that interrupts the sweep after ``n`` finished tasks."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.seen = n, 0
+
+    def __call__(self, done: int, total: int, task: object) -> None:
+        if task is not None:
+            self.seen += 1
+            if self.seen == self.n:
+                raise KeyboardInterrupt
+
+
+def test_interrupted_sweep_resumes_with_the_missing_tasks(tmp_path: Path) -> None:
+    _, plan = _plan(tmp_path / "out")
+    ids = [t.task_id for t in plan.tasks]  # type: ignore[attr-defined]
+    with pytest.raises(KeyboardInterrupt):
+        sweep_mod.run_sweep(plan, LocalEngine(), _StopAfter(5))  # type: ignore[arg-type]
+    store = ResultStore(tmp_path / "out" / "store")
+    first = store.entries()
+    assert first == sorted(ids[:5])  # the local engine runs in plan order
+    assert not (tmp_path / "out" / "results").exists()  # nothing half-merged
+    outcome = sweep_mod.run_sweep(plan, LocalEngine())  # type: ignore[arg-type]
+    assert sorted(outcome.ran) == sorted(ids[5:])
+    assert sorted(outcome.reused) == sorted(ids[:5])
+    assert outcome.execution["tasks_run"] == len(ids) - 5
+
+
+def test_broken_and_deleted_entries_run_again(tmp_path: Path) -> None:
+    _, plan = _plan(tmp_path / "out")
+    sweep_mod.run_sweep(plan, LocalEngine())  # type: ignore[arg-type]
+    store = ResultStore(tmp_path / "out" / "store")
+    ids = [t.task_id for t in plan.tasks]  # type: ignore[attr-defined]
+    first = tmp_path / "out" / "results" / "000-default-atcbaic.iota=0.01"
+    reference = (first / "results.csv").read_text()
+    store.path(ids[1]).unlink()
+    data = store.path(ids[2]).read_bytes()
+    store.path(ids[2]).write_bytes(data[:100])
+    outcome = sweep_mod.run_sweep(plan, LocalEngine())  # type: ignore[arg-type]
+    assert sorted(outcome.ran) == sorted([ids[1], ids[2]])
+    assert outcome.stale == 1
+    assert (first / "results.csv").read_text() == reference
+
+
+@pytest.fixture
+def no_simulation(monkeypatch: pytest.MonkeyPatch) -> None:
+    def trip(*args: object, **kwargs: object) -> None:
+        raise Tripwire("the sweep started simulating")
+
+    monkeypatch.setattr(benchmark, "run_task", trip)
+
+
+@pytest.mark.usefixtures("no_simulation")
+@pytest.mark.parametrize(
+    ("extra", "option"),
+    [
+        (["--scenarios", "default,nope"], "--scenarios"),
+        (["--scenarios", "default,default"], "--scenarios"),
+        (["--controllers", "pid,nope"], "--controllers"),
+        (["--set", "pid.nope=1,2"], "--set"),
+        (["--set", "pid.t_f=0.1,0.1"], "--set"),
+        (["--set", "pid.t_f=linspace(0,1)"], "--set"),
+        (["--set", "pid.t_f=-1,0.1"], "--set"),
+        (["--set", "lk.iota=0.1"], "--set"),  # lk is not swept
+        (["--set", "pid.t_f"], "--set"),
+        (["--seeds", "0,0"], "--seeds"),
+        (["--num-seeds", "0"], "--num-seeds"),
+        (["--chunk-size", "0"], "--chunk-size"),
+        (["--horizon", "nan"], "--horizon"),
+        (["--engine", "local", "--num-cpus", "2"], "--engine"),
+        (["--engine", "local", "--address", "auto"], "--engine"),
+        (["--out", ""], "--out"),
+    ],
+)
+def test_usage_errors_are_one_line_before_any_work(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], option: str
+) -> None:
+    argv = ["sweep", "--controllers", "pid", "--horizon", "1", "--engine", "local"]
+    argv += ["--out", str(tmp_path / "out"), *extra]
+    try:
+        code = main(argv)
+    except SystemExit as exc:  # argparse's own errors
+        code = exc.code
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1, err
+    assert option in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.usefixtures("no_simulation")
+def test_out_must_be_a_sweep_directory(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "thesis.tex").write_text("keep")
+    code = main(["sweep", "--engine", "local", "--horizon", "1", "--out", str(mine)])
+    assert code == 2
+    assert "no masenv sweep wrote" in capsys.readouterr().err
+    assert [p.name for p in mine.iterdir()] == ["thesis.tex"]
+
+
+@pytest.mark.usefixtures("no_simulation")
+def test_dry_run_lists_the_grid(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["sweep", *GRID, "--engine", "local", "--dry-run"]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 0
+    captured = capsys.readouterr()
+    assert "4 points x 2 controllers x 3 seeds = 16 tasks" in captured.err
+    assert "(12 distinct, 0 stored)" in captured.err
+    assert captured.out.splitlines()[0] == "000-default-atcbaic.iota=0.01: 4 tasks"
+    assert not (tmp_path / "o").exists()

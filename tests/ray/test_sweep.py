@@ -1,0 +1,320 @@
+"""``masenv sweep`` on a local 2-CPU Ray cluster: equal to the serial bench bit for
+bit, a worker killed mid-task, an interrupted sweep resumed.
+
+One Ray instance (2 CPUs, no dashboard) serves the module. The worker to kill is
+found through Ray's own task table (the GCS task events behind ``ray list
+tasks``: task name, state and worker PID), never by a process-name pattern.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+pytest.importorskip("ray")  # the ray extra; skip this module without it
+import itertools
+
+import ray
+
+from train import benchmark
+from train.sweep import run_sweep
+from train.sweep_engines import RayEngine, RayOptions
+from train.sweep_grid import Axis, SweepConfig, SweepPlan, plan_sweep
+from train.sweep_store import ResultStore
+
+ROOT = Path(__file__).resolve().parents[2]
+#: Task names of the sweep's Ray tasks start with this.
+TASK_PREFIX = "masenv-sweep:"
+
+
+@pytest.fixture(scope="module")
+def cluster() -> Any:
+    """A local Ray cluster of 2 CPUs that reports task states every 100 ms."""
+    if ray.is_initialized():  # another module's instance: start our own
+        ray.shutdown()
+    ray.init(
+        num_cpus=2,
+        include_dashboard=False,
+        log_to_driver=False,
+        configure_logging=False,
+        _system_config={"task_events_report_interval_ms": 100},
+    )
+    yield ray.get_runtime_context().gcs_address
+    ray.shutdown()
+
+
+def _grid(out: Path, **kw: Any) -> SweepPlan:
+    settings: dict[str, Any] = {
+        "scenarios": ("default", "comm-delay"),
+        "controllers": ("atcbaic", "pid"),
+        "axes": (Axis("atcbaic", "iota", (0.01, 0.05)),),
+        "seeds": (5, 0, 3, 8, 1, 2),
+        "chunk_size": 2,
+        "horizon": 3.0,
+        "out": str(out),
+        **kw,
+    }
+    return plan_sweep(SweepConfig(**settings))
+
+
+@pytest.fixture(scope="module")
+def serial(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    """The serial bench document of every grid point, by point directory."""
+    plan = _grid(tmp_path_factory.mktemp("unused"))
+    return {
+        p.dirname: benchmark.run(cfg)[0]
+        for p, cfg in zip(plan.points, plan.configs, strict=True)
+    }
+
+
+def _assert_equal_docs(doc: dict[str, Any], ref: dict[str, Any]) -> None:
+    """Per-seed values bit for bit (nan in the same places) and the same tables."""
+    assert doc["seeds"] == ref["seeds"]
+    assert doc["tasks"] == ref["tasks"]
+    assert list(doc["controllers"]) == list(ref["controllers"])
+    for name, res in ref["controllers"].items():
+        got = doc["controllers"][name]
+        assert got["diverged"] == res["diverged"]
+        for agent, mets in res["agents"].items():
+            for metric, st in mets.items():
+                a = np.array(got["agents"][agent][metric]["per_seed"])
+                b = np.array(st["per_seed"])
+                assert a.tobytes() == b.tobytes(), (name, agent, metric)
+    assert benchmark.csv_text(doc) == benchmark.csv_text(ref)
+    assert benchmark.markdown_table(doc) == benchmark.markdown_table(ref)
+    assert doc["claims"] == ref["claims"]
+
+
+def _point_docs(results: Path) -> dict[str, dict[str, Any]]:
+    index = json.loads((results / "index.json").read_text())
+    return {
+        p["dir"]: json.loads((results / p["dir"] / "results.json").read_text())
+        for p in index["points"]
+    }
+
+
+def test_two_workers_equal_the_serial_bench(
+    cluster: Any, serial: dict[str, dict[str, Any]], tmp_path: Path
+) -> None:
+    plan = _grid(tmp_path / "out")
+    with RayEngine(RayOptions(num_workers=2)) as engine:
+        assert engine.slots == 2
+        assert engine.window == 4
+        outcome = run_sweep(plan, engine)
+    assert sorted(outcome.ran) == sorted(t.task_id for t in plan.tasks)
+    assert outcome.execution["worker_processes"] >= 2  # really ran on two workers
+    docs = _point_docs(outcome.results)
+    assert list(docs) == list(serial)
+    for name, doc in docs.items():
+        _assert_equal_docs(doc, serial[name])
+
+
+def test_one_worker_runs_one_task_at_a_time(cluster: Any, tmp_path: Path) -> None:
+    plan = _grid(tmp_path / "out", scenarios=("default",), axes=(), seeds=(0, 1, 2))
+    with RayEngine(RayOptions(num_workers=1)) as engine:
+        assert engine.slots == 1
+        assert engine.window == 1
+        outcome = run_sweep(plan, engine)
+    store = ResultStore(tmp_path / "out" / "store")
+    spans = sorted(
+        (stats.start, stats.end)
+        for tid in outcome.ran
+        if (entry := store.load(tid)) is not None
+        for stats in [entry[1]]
+    )
+    assert len(spans) == len(plan.tasks)
+    assert all(b[0] >= a[1] for a, b in itertools.pairwise(spans))  # no overlap
+
+
+# ------------------------------------------------------------------ kill a worker
+def _running_sweep_tasks() -> list[tuple[str, int, int]]:
+    """(task name, worker PID, attempt) of sweep tasks Ray reports RUNNING.
+
+    Reads Ray's task table from the GCS (``ray._private.state``: the source of
+    ``ray list tasks``, which needs the dashboard this cluster runs without).
+    """
+    from ray._private.state import state
+    from ray.core.generated import common_pb2
+
+    running = common_pb2.TaskStatus.Value("RUNNING")
+    finished = {
+        common_pb2.TaskStatus.Value("FINISHED"),
+        common_pb2.TaskStatus.Value("FAILED"),
+    }
+    out = []
+    for ev in state._get_all_task_events():
+        name = ev.task_info.name
+        states = set(ev.state_updates.state_ts_ns)
+        pid = ev.state_updates.worker_pid
+        busy = running in states and not states & finished
+        if name.startswith(TASK_PREFIX) and busy and pid:
+            out.append((name, pid, ev.attempt_number))
+    return out
+
+
+def _attempts() -> dict[str, list[int]]:
+    """Attempt numbers Ray recorded per sweep task name."""
+    from ray._private.state import state
+
+    out: dict[str, list[int]] = {}
+    for ev in state._get_all_task_events():
+        if ev.task_info.name.startswith(TASK_PREFIX):
+            out.setdefault(ev.task_info.name, []).append(ev.attempt_number)
+    return out
+
+
+def test_killed_worker_task_is_retried_and_counted_once(
+    cluster: Any, tmp_path: Path
+) -> None:
+    # 6 tasks of 12 seeds x 40 s (about 2 s of CPU each): long enough to be
+    # caught running
+    plan = _grid(
+        tmp_path / "out",
+        scenarios=("default",),
+        axes=(),
+        seeds=tuple(range(36)),
+        chunk_size=12,
+        horizon=40.0,
+    )
+    store = ResultStore(tmp_path / "out" / "store")
+    killed: list[tuple[str, int]] = []
+
+    def killer() -> None:
+        deadline = time.monotonic() + 300
+        while time.monotonic() < deadline and not killed:
+            if store.entries():  # workers are warm: kill one busy with a task
+                for name, pid, attempt in _running_sweep_tasks():
+                    if attempt == 0:
+                        os.kill(pid, signal.SIGKILL)
+                        killed.append((name, pid))
+                        return
+            time.sleep(0.05)
+
+    thread = threading.Thread(target=killer, daemon=True)
+    thread.start()
+    with RayEngine(RayOptions(max_retries=2)) as engine:
+        outcome = run_sweep(plan, engine)
+    thread.join(timeout=5)
+    assert killed, "no running sweep task was found to kill"
+    name, pid = killed[0]
+    task_id = name.removeprefix(TASK_PREFIX)
+    # Ray re-executed the killed task in a new worker ...
+    assert max(_attempts()[name]) >= 1
+    entry = store.load(task_id)
+    assert entry is not None
+    assert entry[1].pid != pid
+    # ... and every task was received, stored and merged exactly once
+    ids = [t.task_id for t in plan.tasks]
+    assert sorted(outcome.ran) == sorted(ids)
+    assert len(set(outcome.ran)) == len(ids)
+    assert store.entries() == sorted(ids)
+    # the retried task's numbers are the serial ones
+    task = next(t for t in plan.tasks if t.task_id == task_id)
+    ref = benchmark.run_task(task)
+    for metric, values in ref.metrics.items():
+        assert entry[0].metrics[metric].tobytes() == values.tobytes()
+    doc = _point_docs(outcome.results)["000-default"]
+    assert doc["tasks"] == ids
+
+
+# ------------------------------------------------------------------------ resume
+class _StopAfter:
+    """Progress callback raising KeyboardInterrupt (Ctrl-C) after n results."""
+
+    def __init__(self, n: int) -> None:
+        self.n, self.seen = n, 0
+
+    def __call__(self, done: int, total: int, task: object) -> None:
+        if task is not None:
+            self.seen += 1
+            if self.seen == self.n:
+                raise KeyboardInterrupt
+
+
+def test_interrupted_sweep_resumes_from_the_store(
+    cluster: Any, serial: dict[str, dict[str, Any]], tmp_path: Path
+) -> None:
+    plan = _grid(tmp_path / "out")
+    with pytest.raises(KeyboardInterrupt), RayEngine(RayOptions()) as engine:
+        run_sweep(plan, engine, _StopAfter(5))
+    store = ResultStore(tmp_path / "out" / "store")
+    first = set(store.entries())
+    assert len(first) == 5
+    assert not (tmp_path / "out" / "results").exists()
+    with RayEngine(RayOptions()) as engine:
+        outcome = run_sweep(plan, engine)
+    ids = {t.task_id for t in plan.tasks}
+    assert set(outcome.reused) == first
+    assert set(outcome.ran) == ids - first
+    assert len(outcome.ran) == len(ids) - 5
+    for name, doc in _point_docs(outcome.results).items():
+        _assert_equal_docs(doc, serial[name])
+
+
+def test_cli_interrupted_by_sigint_resumes(cluster: str, tmp_path: Path) -> None:
+    """The real command, joined to the running cluster (--address), stopped by
+    SIGINT once some tasks are stored, then rerun to completion."""
+    out = tmp_path / "out"
+    argv = [
+        sys.executable,
+        "-m",
+        "masenv.cli",
+        "sweep",
+        "--address",
+        cluster,
+        "--scenarios",
+        "default",
+        "--controllers",
+        "atcbaic,pid",
+        "--num-seeds",
+        "20",
+        "--chunk-size",
+        "1",
+        "--horizon",
+        "20",
+        "--no-progress",
+        "--out",
+        str(out),
+    ]
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        argv,
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    store = ResultStore(out / "store")
+    deadline = time.monotonic() + 300
+    while len(store.entries()) < 3 and proc.poll() is None:
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGINT)
+    _stdout, stderr = proc.communicate(timeout=120)
+    assert proc.returncode == 130, stderr
+    assert "interrupted" in stderr
+    assert "rerun the same command" in stderr
+    assert not (out / "results").exists()
+    first = set(store.entries())
+    total = 2 * 20
+    assert 3 <= len(first) < total
+    rerun = subprocess.run(
+        argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+    )
+    assert rerun.returncode == 0, rerun.stderr
+    assert f"{total - len(first)} tasks run on ray" in rerun.stdout
+    assert f"{len(first)} from the store" in rerun.stdout
+    index = json.loads((out / "results" / "index.json").read_text())
+    assert index["execution"]["tasks_run"] == total - len(first)
+    assert set(store.entries()) == set(index["points"][0]["tasks"])
