@@ -397,6 +397,10 @@ def config_from_args(args: argparse.Namespace) -> tuple[SweepConfig, RayOptions 
     return cfg, options
 
 
+def _tasks(n: int) -> str:
+    return f"{n} task" if n == 1 else f"{n} tasks"
+
+
 def _stored(plan: SweepPlan) -> int:
     """Planned tasks with a valid store entry."""
     store = ResultStore(Path(plan.cfg.out).expanduser() / STORE_DIR)
@@ -460,7 +464,7 @@ def cli(args: argparse.Namespace) -> int:
     table = (Path(outcome.results) / "summary.md").read_text()
     print(table)
     print(
-        f"{len(outcome.ran)} tasks run on {ex['engine']} ({ex['slots']} at once), "
+        f"{_tasks(len(outcome.ran))} run on {ex['engine']} ({ex['slots']} at once), "
         f"{len(outcome.reused)} from the store"
         + (f", {outcome.stale} stale entries rerun" if outcome.stale else "")
         + (

@@ -117,9 +117,13 @@ class LocalEngine:
         return None
 
     def run(self, tasks: Sequence[BenchTask], on_done: OnDone) -> None:
-        """Run the tasks in order."""
+        """Run the tasks in order; a task that raises stops with :class:`SweepError`."""
         for task in tasks:
-            on_done(*execute(task.to_dict()))
+            try:
+                result, stats = execute(task.to_dict())
+            except Exception as exc:
+                raise _failed(task, exc) from exc
+            on_done(result, stats)
 
     def describe(self) -> dict[str, Any]:
         """Engine settings."""
@@ -291,17 +295,19 @@ class RayEngine:
                 try:
                     result, stats = ray.get(ref)
                 except Exception as exc:  # RayTaskError, WorkerCrashedError, OOM...
-                    raise SweepError(
-                        f"task {task.task_id} ({task.controller}, seeds "
-                        f"{task.seeds[0]}..{task.seeds[-1]}) failed: "
-                        f"{type(exc).__name__}: {_first_line(exc)}"
-                    ) from exc
+                    raise _failed(task, exc) from exc
                 on_done(result, stats)
 
 
-def _first_line(exc: BaseException) -> str:
+def _failed(task: BenchTask, exc: BaseException) -> SweepError:
+    """The error of a failed task: its id, row and seeds, and the cause's last line
+    (Ray's task errors carry the worker's traceback before it)."""
     lines = [s for s in str(exc).splitlines() if s.strip()]
-    return lines[-1] if lines else ""
+    return SweepError(
+        f"task {task.task_id} ({task.controller}, seeds {task.seeds[0]}.."
+        f"{task.seeds[-1]}) failed: {type(exc).__name__}: "
+        f"{lines[-1] if lines else ''}"
+    )
 
 
 def execution_stats(

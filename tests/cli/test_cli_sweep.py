@@ -17,7 +17,7 @@ import pytest
 from masenv.cli import main
 from train import benchmark
 from train import sweep as sweep_mod
-from train.sweep_engines import LocalEngine
+from train.sweep_engines import LocalEngine, SweepError
 from train.sweep_grid import Axis, SweepConfig, plan_sweep
 from train.sweep_store import ResultStore
 
@@ -230,3 +230,65 @@ def test_dry_run_lists_the_grid(
     assert "(12 distinct, 0 stored)" in captured.err
     assert captured.out.splitlines()[0] == "000-default-atcbaic.iota=0.01: 4 tasks"
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("extra", "option"),
+    [
+        (["--num-workers", "0"], "--num-workers"),
+        (["--num-cpus", "0"], "--num-cpus"),
+        (["--address", "auto", "--num-cpus", "2"], "--num-cpus"),
+        (["--address", " "], "--address"),
+        (["--max-retries", "-1"], "--max-retries"),
+    ],
+)
+@pytest.mark.usefixtures("no_simulation")
+def test_ray_options_are_checked_before_ray_starts(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], extra: list[str], option: str
+) -> None:
+    argv = ["sweep", "--controllers", "pid", "--horizon", "1", "--engine", "ray"]
+    code = main([*argv, "--out", str(tmp_path / "out"), *extra])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1, err
+    assert option in err[0], err
+    assert not (tmp_path / "out").exists()
+
+
+def test_failed_task_stops_the_sweep_and_keeps_the_finished_ones(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    real = benchmark.run_task
+
+    def atcbaic_fails(task: benchmark.BenchTask) -> benchmark.TaskResult:
+        if task.controller == "atcbaic" and task.seeds[0] == 2:
+            raise ValueError("the observer diverged (simulated bug)")
+        return real(task)
+
+    monkeypatch.setattr(benchmark, "run_task", atcbaic_fails)
+    argv = ["sweep", "--engine", "local", "--controllers", "pid,atcbaic"]
+    argv += ["--seeds", "0-3", "--chunk-size", "2", "--horizon", "0.5"]
+    argv += ["--no-progress", "--out", str(tmp_path / "out")]
+    assert main(argv) == 1
+    err = capsys.readouterr().err
+    assert "(atcbaic, seeds 2..3) failed: ValueError: the observer diverged" in err
+    assert "3 of 4 tasks are stored; rerun to resume" in err
+    assert len(ResultStore(tmp_path / "out" / "store").entries()) == 3
+    assert not (tmp_path / "out" / "results").exists()
+    monkeypatch.setattr(benchmark, "run_task", real)  # the bug fixed: resume
+    assert main(argv) == 0
+    assert (
+        "1 task run on local (1 at once), 3 from the store" in capsys.readouterr().out
+    )
+
+
+def test_results_from_other_code_stop_the_sweep(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import train.sweep_engines as engines
+
+    _, plan = _plan(tmp_path / "out")
+    monkeypatch.setattr(engines, "code_fingerprint", lambda: "0123456789abcdef")
+    with pytest.raises(SweepError, match="runs other code"):
+        sweep_mod.run_sweep(plan, LocalEngine())  # type: ignore[arg-type]
+    assert ResultStore(tmp_path / "out" / "store").entries() == []

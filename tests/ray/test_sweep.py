@@ -28,7 +28,7 @@ import ray
 
 from train import benchmark
 from train.sweep import run_sweep
-from train.sweep_engines import RayEngine, RayOptions
+from train.sweep_engines import RayEngine, RayOptions, SweepError
 from train.sweep_grid import Axis, SweepConfig, SweepPlan, plan_sweep
 from train.sweep_store import ResultStore
 
@@ -162,15 +162,24 @@ def _running_sweep_tasks() -> list[tuple[str, int, int]]:
     return out
 
 
-def _attempts() -> dict[str, list[int]]:
-    """Attempt numbers Ray recorded per sweep task name."""
+def _attempts(name: str, timeout: float = 10.0) -> set[int]:
+    """Attempt numbers Ray recorded for the task ``name``, once its last attempt
+    is reported finished or failed (task events reach the GCS with a delay)."""
     from ray._private.state import state
+    from ray.core.generated import common_pb2
 
-    out: dict[str, list[int]] = {}
-    for ev in state._get_all_task_events():
-        if ev.task_info.name.startswith(TASK_PREFIX):
-            out.setdefault(ev.task_info.name, []).append(ev.attempt_number)
-    return out
+    done = {
+        common_pb2.TaskStatus.Value("FINISHED"),
+        common_pb2.TaskStatus.Value("FAILED"),
+    }
+    deadline = time.monotonic() + timeout
+    while True:
+        events = [e for e in state._get_all_task_events() if e.task_info.name == name]
+        last = max(events, key=lambda e: e.attempt_number, default=None)
+        if last is not None and set(last.state_updates.state_ts_ns) & done:
+            return {e.attempt_number for e in events}
+        assert time.monotonic() < deadline, f"no final state of {name} reported"
+        time.sleep(0.1)
 
 
 def test_killed_worker_task_is_retried_and_counted_once(
@@ -209,7 +218,7 @@ def test_killed_worker_task_is_retried_and_counted_once(
     name, pid = killed[0]
     task_id = name.removeprefix(TASK_PREFIX)
     # Ray re-executed the killed task in a new worker ...
-    assert max(_attempts()[name]) >= 1
+    assert max(_attempts(name)) >= 1
     entry = store.load(task_id)
     assert entry is not None
     assert entry[1].pid != pid
@@ -318,3 +327,28 @@ def test_cli_interrupted_by_sigint_resumes(cluster: str, tmp_path: Path) -> None
     index = json.loads((out / "results" / "index.json").read_text())
     assert index["execution"]["tasks_run"] == total - len(first)
     assert set(store.entries()) == set(index["points"][0]["tasks"])
+
+
+def test_a_task_that_raises_is_not_retried(cluster: Any, tmp_path: Path) -> None:
+    """Exceptions are deterministic: Ray does not re-run them; the sweep stops
+    with the task named, and the results received before stay stored."""
+    plan = _grid(tmp_path / "out", scenarios=("default",), axes=(), seeds=(0, 1))
+    good = plan.tasks[0]
+    bad = benchmark.BenchTask(  # a learned row whose bundle has disappeared
+        scenario_json=good.scenario_json,
+        controller="ppo",
+        policy=str(tmp_path / "no-such-bundle"),
+        policy_digest="0" * 64,
+        seeds=(0,),
+        horizon=1.0,
+        window=(0.5, 1.0),
+        x0_std=good.x0_std,
+    )
+    received: list[str] = []
+    with (
+        RayEngine(RayOptions(num_workers=1, max_retries=3)) as engine,
+        pytest.raises(SweepError, match=rf"task {bad.task_id} \(ppo, seeds 0..0\)"),
+    ):
+        engine.run([good, bad], lambda res, st: received.append(res.task_id))
+    assert received == [good.task_id]
+    assert _attempts(TASK_PREFIX + bad.task_id) == {0}  # not retried
