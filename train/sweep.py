@@ -392,8 +392,11 @@ def config_from_args(args: argparse.Namespace) -> tuple[SweepConfig, RayOptions 
             max_retries=args.max_retries,
         )
         require_ray()
-    elif args.address is not None or args.num_cpus is not None:
-        raise BenchError("--address / --num-cpus configure the ray engine", "--engine")
+    elif any(v is not None for v in (args.address, args.num_cpus, args.num_workers)):
+        raise BenchError(
+            "--address / --num-cpus / --num-workers configure the ray engine",
+            "--engine",
+        )
     return cfg, options
 
 

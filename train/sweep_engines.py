@@ -228,7 +228,17 @@ class RayEngine:
             }
             if opts.num_cpus is not None:
                 kwargs["num_cpus"] = opts.num_cpus
-            ray.init(**kwargs)
+            try:
+                ray.init(**kwargs)
+            except (ConnectionError, RuntimeError, ValueError) as exc:
+                where = opts.address or os.environ.get("RAY_ADDRESS")
+                what = f"join the Ray cluster at {where}" if where else "start Ray"
+                lines = [s for s in str(exc).splitlines() if s.strip()]
+                raise BenchError(
+                    f"could not {what}: {type(exc).__name__}: "
+                    f"{lines[0] if lines else ''}",
+                    "--address" if where else "--engine",
+                ) from None
             self._started = True
         self.cluster_cpus = int(ray.cluster_resources().get("CPU", 0))
         if self.cluster_cpus < 1:

@@ -323,7 +323,11 @@ class SweepConfig:
     def bench_command(
         self, scenario: str, options: Mapping[str, Mapping[str, Any]]
     ) -> str:
-        """The ``masenv bench`` command that runs one grid point serially."""
+        """The ``masenv bench`` command that runs one grid point serially.
+
+        ``masenv bench`` has no options for ``window`` and ``x0_std``: a sweep
+        that changes them (through this API) names them only in ``index.json``.
+        """
         seeds = self.seeds_text or "--seeds " + ",".join(str(s) for s in self.seeds)
         parts = [
             "masenv bench",

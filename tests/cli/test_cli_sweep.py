@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from masenv.cli import main
+from tests.sweep_helpers import StopAfter
 from train import benchmark
 from train import sweep as sweep_mod
 from train.sweep_engines import LocalEngine, SweepError
@@ -116,24 +117,11 @@ def _plan(out: Path) -> tuple[SweepConfig, object]:
     return cfg, plan_sweep(cfg)
 
 
-class _StopAfter:
-    """Progress callback that interrupts the sweep after ``n`` finished tasks."""
-
-    def __init__(self, n: int) -> None:
-        self.n, self.seen = n, 0
-
-    def __call__(self, done: int, total: int, task: object) -> None:
-        if task is not None:
-            self.seen += 1
-            if self.seen == self.n:
-                raise KeyboardInterrupt
-
-
 def test_interrupted_sweep_resumes_with_the_missing_tasks(tmp_path: Path) -> None:
     _, plan = _plan(tmp_path / "out")
     ids = [t.task_id for t in plan.tasks]  # type: ignore[attr-defined]
     with pytest.raises(KeyboardInterrupt):
-        sweep_mod.run_sweep(plan, LocalEngine(), _StopAfter(5))  # type: ignore[arg-type]
+        sweep_mod.run_sweep(plan, LocalEngine(), StopAfter(5))  # type: ignore[arg-type]
     store = ResultStore(tmp_path / "out" / "store")
     first = store.entries()
     assert first == sorted(ids[:5])  # the local engine runs in plan order
@@ -187,6 +175,7 @@ def no_simulation(monkeypatch: pytest.MonkeyPatch) -> None:
         (["--horizon", "nan"], "--horizon"),
         (["--engine", "local", "--num-cpus", "2"], "--engine"),
         (["--engine", "local", "--address", "auto"], "--engine"),
+        (["--engine", "local", "--num-workers", "2"], "--engine"),
         (["--out", ""], "--out"),
     ],
 )
@@ -292,3 +281,14 @@ def test_results_from_other_code_stop_the_sweep(
     with pytest.raises(SweepError, match="runs other code"):
         sweep_mod.run_sweep(plan, LocalEngine())  # type: ignore[arg-type]
     assert ResultStore(tmp_path / "out" / "store").entries() == []
+
+
+def test_figures_are_drawn_per_point(tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    argv = ["sweep", "--engine", "local", "--scenarios", "default,comm-delay"]
+    argv += ["--controllers", "pid", "--seeds", "1", "--horizon", "0.5"]
+    argv += ["--figures", "--no-progress", "--out", str(tmp_path / "o")]
+    assert main(argv) == 0
+    for point in ("000-default", "001-comm-delay"):
+        names = {p.name for p in (tmp_path / "o" / "results" / point).iterdir()}
+        assert {"trajectories_pid.png", "comparison.png"} <= names

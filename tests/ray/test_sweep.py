@@ -26,6 +26,7 @@ import itertools
 
 import ray
 
+from tests.sweep_helpers import StopAfter
 from train import benchmark
 from train.sweep import run_sweep
 from train.sweep_engines import RayEngine, RayOptions, SweepError
@@ -137,48 +138,42 @@ def test_one_worker_runs_one_task_at_a_time(cluster: Any, tmp_path: Path) -> Non
 
 
 # ------------------------------------------------------------------ kill a worker
-def _running_sweep_tasks() -> list[tuple[str, int, int]]:
-    """(task name, worker PID, attempt) of sweep tasks Ray reports RUNNING.
-
-    Reads Ray's task table from the GCS (``ray._private.state``: the source of
-    ``ray list tasks``, which needs the dashboard this cluster runs without).
-    """
+def _task_attempts() -> dict[str, dict[int, tuple[dict[int, int], int]]]:
+    """Ray's task table of the sweep's tasks: name -> attempt -> (state -> time
+    in ns, worker PID)."""
+    # Read from the GCS (ray._private.state: the task events behind `ray list
+    # tasks`, which needs the dashboard this cluster runs without). Events reach
+    # the GCS with a delay (100 ms here), so a state seen here may be stale.
     from ray._private.state import state
-    from ray.core.generated import common_pb2
 
-    running = common_pb2.TaskStatus.Value("RUNNING")
-    finished = {
-        common_pb2.TaskStatus.Value("FINISHED"),
-        common_pb2.TaskStatus.Value("FAILED"),
-    }
-    out = []
+    out: dict[str, dict[int, tuple[dict[int, int], int]]] = {}
     for ev in state._get_all_task_events():
         name = ev.task_info.name
-        states = set(ev.state_updates.state_ts_ns)
-        pid = ev.state_updates.worker_pid
-        busy = running in states and not states & finished
-        if name.startswith(TASK_PREFIX) and busy and pid:
-            out.append((name, pid, ev.attempt_number))
+        if not name.startswith(TASK_PREFIX):
+            continue
+        states, pid = out.setdefault(name, {}).get(ev.attempt_number, ({}, 0))
+        states = {**states, **dict(ev.state_updates.state_ts_ns)}
+        out[name][ev.attempt_number] = (states, ev.state_updates.worker_pid or pid)
     return out
 
 
-def _attempts(name: str, timeout: float = 10.0) -> set[int]:
-    """Attempt numbers Ray recorded for the task ``name``, once its last attempt
-    is reported finished or failed (task events reach the GCS with a delay)."""
-    from ray._private.state import state
+def _status(name: str) -> int:
     from ray.core.generated import common_pb2
 
-    done = {
-        common_pb2.TaskStatus.Value("FINISHED"),
-        common_pb2.TaskStatus.Value("FAILED"),
-    }
+    return int(common_pb2.TaskStatus.Value(name))
+
+
+def _wait_for(names: set[str], final: str, timeout: float = 10.0) -> dict[str, Any]:
+    """The task table once every task of ``names`` has an attempt in ``final``."""
     deadline = time.monotonic() + timeout
     while True:
-        events = [e for e in state._get_all_task_events() if e.task_info.name == name]
-        last = max(events, key=lambda e: e.attempt_number, default=None)
-        if last is not None and set(last.state_updates.state_ts_ns) & done:
-            return {e.attempt_number for e in events}
-        assert time.monotonic() < deadline, f"no final state of {name} reported"
+        table = _task_attempts()
+        if all(
+            any(_status(final) in st for st, _ in table.get(n, {}).values())
+            for n in names
+        ):
+            return table
+        assert time.monotonic() < deadline, f"not all of {names} reported {final}"
         time.sleep(0.1)
 
 
@@ -196,17 +191,26 @@ def test_killed_worker_task_is_retried_and_counted_once(
         horizon=40.0,
     )
     store = ResultStore(tmp_path / "out" / "store")
-    killed: list[tuple[str, int]] = []
+    killed: list[int] = []
+    running, finished = _status("RUNNING"), {_status("FINISHED"), _status("FAILED")}
 
     def killer() -> None:
         deadline = time.monotonic() + 300
         while time.monotonic() < deadline and not killed:
-            if store.entries():  # workers are warm: kill one busy with a task
-                for name, pid, attempt in _running_sweep_tasks():
-                    if attempt == 0:
-                        os.kill(pid, signal.SIGKILL)
-                        killed.append((name, pid))
-                        return
+            done = set(store.entries())
+            if done:  # the workers are warm: kill the one that started last
+                busy = [
+                    (states[running], pid)
+                    for name, attempts in _task_attempts().items()
+                    if name.removeprefix(TASK_PREFIX) not in done
+                    for states, pid in attempts.values()
+                    if running in states and not states.keys() & finished and pid
+                ]
+                if busy:
+                    pid = max(busy)[1]
+                    os.kill(pid, signal.SIGKILL)
+                    killed.append(pid)
+                    return
             time.sleep(0.05)
 
     thread = threading.Thread(target=killer, daemon=True)
@@ -215,10 +219,24 @@ def test_killed_worker_task_is_retried_and_counted_once(
         outcome = run_sweep(plan, engine)
     thread.join(timeout=5)
     assert killed, "no running sweep task was found to kill"
-    name, pid = killed[0]
+    pid = killed[0]
+    names = {TASK_PREFIX + t.task_id for t in plan.tasks}
+    table = _wait_for(names, "FINISHED")
+    # the attempt that ran in the killed process did not finish ...
+    victims = [
+        name
+        for name, attempts in table.items()
+        for attempt, (states, p) in attempts.items()
+        if p == pid and _status("FINISHED") not in states
+    ]
+    assert len(victims) == 1, table
+    name = victims[0]
     task_id = name.removeprefix(TASK_PREFIX)
-    # Ray re-executed the killed task in a new worker ...
-    assert max(_attempts(name)) >= 1
+    # ... Ray re-executed that task in another worker, which finished it
+    assert any(
+        a > 0 and _status("FINISHED") in st and p != pid
+        for a, (st, p) in table[name].items()
+    )
     entry = store.load(task_id)
     assert entry is not None
     assert entry[1].pid != pid
@@ -237,25 +255,12 @@ def test_killed_worker_task_is_retried_and_counted_once(
 
 
 # ------------------------------------------------------------------------ resume
-class _StopAfter:
-    """Progress callback raising KeyboardInterrupt (Ctrl-C) after n results."""
-
-    def __init__(self, n: int) -> None:
-        self.n, self.seen = n, 0
-
-    def __call__(self, done: int, total: int, task: object) -> None:
-        if task is not None:
-            self.seen += 1
-            if self.seen == self.n:
-                raise KeyboardInterrupt
-
-
 def test_interrupted_sweep_resumes_from_the_store(
     cluster: Any, serial: dict[str, dict[str, Any]], tmp_path: Path
 ) -> None:
     plan = _grid(tmp_path / "out")
     with pytest.raises(KeyboardInterrupt), RayEngine(RayOptions()) as engine:
-        run_sweep(plan, engine, _StopAfter(5))
+        run_sweep(plan, engine, StopAfter(5))
     store = ResultStore(tmp_path / "out" / "store")
     first = set(store.entries())
     assert len(first) == 5
@@ -351,4 +356,5 @@ def test_a_task_that_raises_is_not_retried(cluster: Any, tmp_path: Path) -> None
     ):
         engine.run([good, bad], lambda res, st: received.append(res.task_id))
     assert received == [good.task_id]
-    assert _attempts(TASK_PREFIX + bad.task_id) == {0}  # not retried
+    name = TASK_PREFIX + bad.task_id
+    assert set(_wait_for({name}, "FAILED")[name]) == {0}  # not retried
