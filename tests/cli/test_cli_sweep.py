@@ -292,3 +292,44 @@ def test_figures_are_drawn_per_point(tmp_path: Path) -> None:
     for point in ("000-default", "001-comm-delay"):
         names = {p.name for p in (tmp_path / "o" / "results" / point).iterdir()}
         assert {"trajectories_pid.png", "comparison.png"} <= names
+
+
+class _UnreachableRay:
+    """Stands in for the ``ray`` module: ``ray.init`` fails as it does when no
+    cluster answers at the address (there it takes minutes of retries)."""
+
+    def __init__(self) -> None:
+        self.calls: list[dict[str, object]] = []
+
+    def is_initialized(self) -> bool:
+        return False
+
+    def init(self, **kwargs: object) -> None:
+        self.calls.append(kwargs)
+        raise ConnectionError("Could not find any running Ray instance.\nmore")
+
+
+@pytest.mark.parametrize(
+    ("address", "option", "what"),
+    [
+        ("10.0.0.1:6379", "--address", "join the Ray cluster at 10.0.0.1:6379"),
+        (None, "--engine", "start Ray"),
+    ],
+)
+def test_a_ray_cluster_that_cannot_be_reached_is_a_named_error(
+    monkeypatch: pytest.MonkeyPatch, address: str | None, option: str, what: str
+) -> None:
+    import train.sweep_engines as engines
+
+    fake = _UnreachableRay()
+    monkeypatch.setattr(engines, "require_ray", lambda: fake)
+    monkeypatch.delenv("RAY_ADDRESS", raising=False)
+    engine = engines.RayEngine(engines.RayOptions(address=address))
+    with pytest.raises(benchmark.BenchError) as info:
+        engine.__enter__()
+    assert info.value.option == option
+    assert str(info.value) == (
+        f"could not {what}: ConnectionError: Could not find any running Ray instance."
+    )
+    assert [c["address"] for c in fake.calls] == [address]
+    assert engine.slots == 0  # nothing was started
