@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -339,7 +340,11 @@ def test_speed_harness_measures_both_engines(local_ray) -> None:
     assert 500 <= rl["agent_steps"] < 600  # RLlib may overshoot to a whole step
     assert rl["env_steps"] == rl["agent_steps"] / 5
     for key in ("env_step_s", "inference_s", "env_to_module_s", "module_to_env_s"):
-        assert 0 < rl[key] < rl["sample_s"], key
+        # RLlib's per-call timers are smoothed means, the sampling time a total:
+        # under load a part can read above the whole, so no wall-clock relation
+        # between them is asserted (it once failed at a load average of 16).
+        assert 0 < rl[key] < math.inf, key
+    assert 0 < rl["sample_s"] < math.inf
     text = table(results)
     assert text.count("\n") == 3
     assert "| sb3 |" in text
