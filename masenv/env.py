@@ -426,4 +426,19 @@ def env(
 ) -> Any:
     """Build the AEC version (:class:`ConsensusAECEnv`, order enforced)."""
     par = parallel_env(scenario, render_mode, max_cycles, info_level, **overrides)
-    return OrderEnforcingWrapper(ConsensusAECEnv(par))
+    return _OrderEnforced(ConsensusAECEnv(par))
+
+
+class _OrderEnforced(OrderEnforcingWrapper):
+    """PettingZoo's order enforcement, with the parallel env's error before reset.
+
+    PettingZoo raises a bare ``AssertionError`` for ``step()`` before ``reset()``;
+    every other masenv entry point raises ``RuntimeError`` there, so this one does
+    too (``RuntimeError`` is what callers of either view catch).
+    """
+
+    def step(self, action: Any) -> None:
+        """Act for ``agent_selection``; ``RuntimeError`` before the first reset."""
+        if not self._has_reset:
+            raise RuntimeError("step() called before reset(): call reset() first")
+        super().step(action)

@@ -434,6 +434,16 @@ def test_step_before_reset_raises() -> None:
         env.step({a: np.zeros(1) for a in env.possible_agents})
 
 
+def test_aec_step_before_reset_raises_like_the_parallel_env() -> None:
+    """Regression: the AEC env raised PettingZoo's bare AssertionError here."""
+    aec = masenv.env()
+    with pytest.raises(RuntimeError, match="before reset"):
+        aec.step(np.zeros(1, np.float32))
+    aec.reset(seed=0)  # the rejected call left it usable
+    aec.step(np.zeros(1, np.float32))
+    assert aec.agent_selection == aec.possible_agents[1]
+
+
 def test_scalar_and_list_actions_are_accepted_for_one_entry() -> None:
     env, twin = masenv.parallel_env(), masenv.parallel_env()
     env.reset(seed=6)

@@ -35,9 +35,13 @@ def test_speed_cli_reports_all_four_cases(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     path = tmp_path / "speed.json"
+    # regression: an existing --json file failed with FileExistsError after the
+    # whole run (results lost); it is now replaced atomically at the end
+    path.write_text("results of an earlier run")
     assert main(["speed", *TINY, "--json", str(path)]) == 0
     out = capsys.readouterr().out
     result = json.loads(path.read_text())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["speed.json"]  # no temp left
     assert tuple(result["cases"])[: len(DEFAULT_CASES)] == DEFAULT_CASES
     for key, case in result["cases"].items():
         assert case["status"] == "ok", (key, case.get("reason"))
