@@ -83,6 +83,17 @@ def _by_name(source: Iterable[Entry]) -> dict[str, Entry]:
     return out
 
 
+def _refuse_privileged(names: Iterable[str], blocks: Mapping[str, Entry]) -> None:
+    """The fairness rule: an actor reads only what its agent measures or receives."""
+    bad = [n for n in names if n in blocks and blocks[n].privileged]
+    if bad:
+        raise ValueError(
+            f"policy input: block(s) {bad} are privileged (true state for a "
+            "centralised critic); a policy may read only what its agent measures "
+            "or receives"
+        )
+
+
 @dataclass(frozen=True, slots=True, kw_only=True)
 class PolicyInput:
     """Which observation blocks a policy reads, and their sizes at training.
@@ -153,8 +164,9 @@ class PolicyInput:
         if missing:
             raise ValueError(
                 f"policy input: unknown block(s) {missing}; available: "
-                f"{', '.join(blocks)}"
+                f"{', '.join(b for b, e in blocks.items() if not e.privileged)}"
             )
+        _refuse_privileged(names, blocks)
         kinds = tuple(k for k in AGENT_KINDS if k in {a.kind for a in scenario.agents})
         out = cls(
             entries=tuple(names),
@@ -235,6 +247,7 @@ class PolicyInput:
             has more in-neighbours than ``max_neighbours`` or an unknown agent kind.
         """
         blocks = _by_name(source)
+        _refuse_privileged(self.entries, blocks)
         slot_counts = {e.slots for e in blocks.values() if e.slots is not None}
         self.check(scenario, max(slot_counts, default=0))
         src: list[int] = []
@@ -307,11 +320,16 @@ def entries_of(stepper: Any) -> tuple[Entry, ...]:
 
 
 def default_entries(kind: str, stepper: Any) -> tuple[str, ...]:
-    """Policy input blocks by default: the env's (no ``time``) plus, for residual
-    policies, every block the stepper appends."""
+    """Policy input blocks by default: the env's (no ``time``) plus every block the
+    stepper appends (a residual stepper's extras, a learner view's features)."""
+    del kind  # every kind reads what its stepper appends
     env_names = {e.name for e in ObsLayout(0, 0).entries()}
-    extras = tuple(e.name for e in entries_of(stepper) if e.name not in env_names)
-    return DEFAULT_ENV_ENTRIES + (extras if kind == "ppo-residual" else ())
+    extras = tuple(
+        e.name
+        for e in entries_of(stepper)
+        if e.name not in env_names and not e.privileged
+    )
+    return DEFAULT_ENV_ENTRIES + extras
 
 
 def check_applicable(
@@ -326,7 +344,7 @@ def check_applicable(
     """
     layout = ObsLayout.for_scenario(scenario)
     policy_input.check(scenario, layout.max_in_degree)
-    need = 1 + scenario.comm.message_dim if kind == "ppo" else 1
+    need = 1 + scenario.comm.message_dim if kind != "ppo-residual" else 1
     if need != action_dim:
         raise ValueError(
             f"scenario {scenario.name!r}: needs {need} action entries per agent "

@@ -35,10 +35,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from stable_baselines3 import PPO
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from agents.mappo import CentralCriticPolicy, CriticStateStepper
 from agents.policy_input import (
     DEFAULT_MAX_NEIGHBOURS,
     FeatureStepper,
@@ -54,6 +56,7 @@ from masenv import scenarios
 from masenv.config import Scenario
 from masenv.core import BatchedCore
 from masenv.leader import reference
+from masenv.learner_view import LearnerOptions, LearnerStepper
 from masenv.types import FloatArray
 from masenv.vec_env import Sb3VecEnv
 
@@ -75,7 +78,16 @@ __all__ = [
 ]
 
 #: Policy kinds (the ``kind`` field of a bundle; also the benchmark row names).
-KINDS: tuple[str, ...] = ("ppo", "ppo-residual")
+KINDS: tuple[str, ...] = ("ppo", "ppo-residual", "sac", "mappo")
+#: Kinds that act with the env's own action (command and message) from scratch.
+SCRATCH_KINDS: tuple[str, ...] = ("ppo", "sac", "mappo")
+#: SB3 algorithm of each kind's ``model.zip``.
+MODEL_CLASSES: dict[str, type[BaseAlgorithm]] = {
+    "ppo": PPO,
+    "ppo-residual": PPO,
+    "sac": SAC,
+    "mappo": PPO,
+}
 #: Files of a bundle directory.
 BUNDLE_FILES = {
     "model": "model.zip",
@@ -113,7 +125,7 @@ def make_stepper(
     residual : ResidualConfig, optional
         Residual settings (``"ppo-residual"`` only; default ``ResidualConfig()``).
     """
-    if kind == "ppo":
+    if kind in SCRATCH_KINDS:
         return HoldCore(scenario, num_envs)
     if kind == "ppo-residual":
         return ResidualCore(scenario, num_envs, residual)
@@ -127,6 +139,8 @@ def make_vec_env(
     residual: ResidualConfig | None = None,
     entries: Sequence[str] | None = None,
     max_neighbours: int = DEFAULT_MAX_NEIGHBOURS,
+    options: LearnerOptions | None = None,
+    critic_state: bool = False,
 ) -> tuple[Sb3VecEnv, PolicyInput]:
     """Parameter-sharing SB3 VecEnv for training a policy of ``kind``.
 
@@ -142,6 +156,13 @@ def make_vec_env(
         Policy input blocks (default :func:`default_entries`).
     max_neighbours : int
         Neighbour slots of the policy input.
+    options : LearnerOptions, optional
+        Command scaling, observation features and reward terms of the learner's
+        view (:class:`masenv.learner_view.LearnerStepper`; scratch kinds only).
+    critic_state : bool
+        Append the global state to every observation for a centralised critic
+        (:class:`agents.mappo.CriticStateStepper`, kind ``"mappo"``); the policy
+        input stays the first ``policy_input.size`` entries.
 
     Returns
     -------
@@ -149,9 +170,9 @@ def make_vec_env(
     policy_input : PolicyInput
         What the trained policy reads (goes into its bundle).
     """
-    stepper: BatchedCore | ResidualCore
-    if kind == "ppo":
-        stepper = BatchedCore(scenario, num_envs)
+    stepper: BatchedCore | ResidualCore | LearnerStepper
+    if kind in SCRATCH_KINDS:
+        stepper = learner_view(BatchedCore(scenario, num_envs), options)
     elif kind == "ppo-residual":
         stepper = ResidualCore(scenario, num_envs, residual)
     else:
@@ -160,7 +181,17 @@ def make_vec_env(
     source = entries_of(stepper)
     pin = PolicyInput.for_source(names, source, scenario, max_neighbours)
     binding = pin.bind(source, scenario)
-    return Sb3VecEnv(core=FeatureStepper(stepper, binding)), pin
+    inputs: Any = FeatureStepper(stepper, binding)
+    if critic_state:
+        inputs = CriticStateStepper(inputs)
+    return Sb3VecEnv(core=inputs), pin
+
+
+def learner_view(stepper: Any, options: LearnerOptions | None) -> Any:
+    """``stepper`` seen through ``options`` (itself if they are the raw env)."""
+    if options is None or options.is_identity:
+        return stepper
+    return LearnerStepper(stepper, options)
 
 
 # ------------------------------------------------------------------------- PPO
@@ -201,6 +232,7 @@ def build_ppo(
     ppo: Mapping[str, Any],
     seed: int,
     tensorboard_log: str | None = None,
+    actor_dim: int | None = None,
 ) -> PPO:
     """An SB3 PPO for ``venv`` from the hyper-parameters of ``ppo``.
 
@@ -216,16 +248,25 @@ def build_ppo(
         ``PPO(seed=...)``: torch, the action space and the env copies.
     tensorboard_log : str, optional
         TensorBoard directory.
+    actor_dim : int, optional
+        Kind ``"mappo"``: the policy-input part P of the observation (the actor's
+        whole input; the rest is the critic's state, :mod:`agents.mappo`).
     """
     net = list(ppo["net_arch"])
-    policy_kwargs = {
+    policy_kwargs: dict[str, Any] = {
         "net_arch": {"pi": net, "vf": list(ppo.get("vf_arch") or net)},
         "activation_fn": ACTIVATIONS[ppo["activation"]],
         "ortho_init": ppo["ortho_init"],
         "log_std_init": ppo["log_std_init"],
     }
+    policy: Any = "MlpPolicy"
+    if kind == "mappo":
+        if actor_dim is None:
+            raise ValueError("build_ppo: kind 'mappo' needs actor_dim")
+        policy = CentralCriticPolicy
+        policy_kwargs["actor_dim"] = actor_dim
     model = PPO(
-        "MlpPolicy",
+        policy,
         venv,
         learning_rate=ppo["learning_rate"],
         n_steps=ppo["n_steps"],
@@ -256,8 +297,8 @@ class LearnedPolicy:
 
     Parameters
     ----------
-    model : PPO
-        The SB3 model (only its policy network is used to act).
+    model : BaseAlgorithm
+        The SB3 model (PPO or SAC; only its actor is used to act).
     kind : str
         ``"ppo"`` or ``"ppo-residual"``.
     scenario : str
@@ -274,13 +315,16 @@ class LearnedPolicy:
         ``VecNormalize`` epsilon.
     residual : ResidualConfig or None
         Residual settings (``"ppo-residual"`` only).
+    options : LearnerOptions
+        The learner's view of the env it was trained on (command scaling,
+        observation features; :mod:`masenv.learner_view`), rebuilt to act.
     train_config : dict
         The resolved training configuration (JSON data).
     info : dict
         Free provenance data (timesteps, wall time, versions, ...).
     """
 
-    model: PPO
+    model: BaseAlgorithm
     kind: str
     scenario: str
     policy_input: PolicyInput
@@ -289,11 +333,14 @@ class LearnedPolicy:
     clip_obs: float = 10.0
     epsilon: float = 1e-8
     residual: ResidualConfig | None = None
+    options: LearnerOptions = field(default_factory=LearnerOptions)
     train_config: dict[str, Any] = field(default_factory=dict)
     info: dict[str, Any] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         o = "LearnedPolicy"
+        if not isinstance(self.options, LearnerOptions):
+            raise TypeError(f"{o}.options: expected LearnerOptions")
         if self.kind not in KINDS:
             raise ValueError(f"{o}.kind: expected one of {KINDS}, got {self.kind!r}")
         if not isinstance(self.policy_input, PolicyInput):
@@ -302,7 +349,10 @@ class LearnedPolicy:
             self.residual = ResidualConfig()
         size = self.policy_input.size
         shape = getattr(self.model.observation_space, "shape", None)
-        if shape != (size,):
+        critic = self.kind == "mappo"  # the critic's input: policy input + state
+        if shape is None or len(shape) != 1 or (
+            shape[0] < size if critic else shape[0] != size
+        ):
             raise ValueError(
                 f"{o}.model: network input {shape}, policy input has ({size},)"
             )
@@ -323,7 +373,7 @@ class LearnedPolicy:
     @classmethod
     def from_training(
         cls,
-        model: PPO,
+        model: BaseAlgorithm,
         venv: VecEnv,
         kind: str,
         scenario: str,
@@ -331,6 +381,7 @@ class LearnedPolicy:
         policy_input: PolicyInput,
         train_config: Mapping[str, Any] | None = None,
         info: Mapping[str, Any] | None = None,
+        options: LearnerOptions | None = None,
     ) -> LearnedPolicy:
         """Snapshot of a model and its (possibly ``VecNormalize``) training env."""
         mean = var = None
@@ -339,8 +390,9 @@ class LearnedPolicy:
             rms = venv.obs_rms
             if not isinstance(rms, RunningMeanStd):
                 raise TypeError("dict observations are not supported")
-            mean = np.array(rms.mean, dtype=np.float64)
-            var = np.array(rms.var, dtype=np.float64)
+            size = policy_input.size  # a centralised critic's state part: not kept
+            mean = np.array(rms.mean[:size], dtype=np.float64)
+            var = np.array(rms.var[:size], dtype=np.float64)
             clip, eps = float(venv.clip_obs), float(venv.epsilon)
         return cls(
             model=model,
@@ -352,6 +404,7 @@ class LearnedPolicy:
             clip_obs=clip,
             epsilon=eps,
             residual=residual,
+            options=options or LearnerOptions(),
             train_config=dict(train_config or {}),
             info=dict(info or {}),
         )
@@ -402,6 +455,11 @@ class LearnedPolicy:
             raise ValueError(f"obs: expected shape (B, N, {size}), got {arr.shape}")
         b, n, d = arr.shape
         flat = self.normalize(arr.reshape(b * n, d))
+        shape = getattr(self.model.observation_space, "shape", None) or (d,)
+        if shape[0] > d:  # a centralised critic's state part: the actor never reads it
+            flat = np.concatenate(
+                [flat, np.zeros((b * n, shape[0] - d), dtype=np.float32)], axis=1
+            )
         actions, _ = self.model.policy.predict(flat, deterministic=True)
         return np.asarray(actions, dtype=np.float64).reshape(b, n, -1)
 
@@ -436,6 +494,7 @@ class LearnedPolicy:
                 "epsilon": self.epsilon,
             },
             "residual": None if self.residual is None else self.residual.to_dict(),
+            "learner_options": self.options.to_dict(),
             "train_config": self.train_config,
             "info": self.info,
         }
@@ -518,13 +577,17 @@ class LearnedPolicy:
                 residual = ResidualConfig.from_dict(need("residual", dict))
             except (TypeError, ValueError) as exc:
                 raise ValueError(f"{meta_path}: field 'residual': {exc}") from None
+        try:  # absent in bundles of the raw env view (the default options)
+            options = LearnerOptions.from_dict(meta.get("learner_options") or {})
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"{meta_path}: field 'learner_options': {exc}") from None
         for key in ("train_config", "info"):
             if key in meta and not isinstance(meta[key], dict):
                 raise ValueError(f"{meta_path}: field {key!r} must be an object")
         if not model_path.exists():
             raise ValueError(f"{model_path}: missing (the bundle's network)")
         try:
-            model = PPO.load(model_path, device="cpu")
+            model = MODEL_CLASSES[kind].load(model_path, device="cpu")
         except Exception as exc:  # zip, pickle and torch errors of a damaged file
             raise ValueError(
                 f"{model_path}: unreadable model ({type(exc).__name__}: {exc})"
@@ -540,6 +603,7 @@ class LearnedPolicy:
                 clip_obs=clip,
                 epsilon=eps,
                 residual=residual,
+                options=options,
                 train_config=meta.get("train_config", {}),
                 info=meta.get("info", {}),
             )
@@ -643,7 +707,10 @@ def rollout_learned(
     std = BENCH_X0_STD if x0_std is None else x0_std
     scn = eval_scenario(scenario_name, horizon, std, policy.period)
     policy.check(scn)  # before building anything: kinds, in-degree, action size
-    stepper = make_stepper(policy.kind, scn, len(seeds), policy.residual)
+    stepper = learner_view(
+        make_stepper(policy.kind, scn, len(seeds), policy.residual),
+        getattr(policy, "options", None),
+    )
     binding = policy.bind(stepper)
     n_steps = stepper.max_steps
     rec = stepper.start_recording(n_steps)

@@ -77,12 +77,17 @@ class Entry:
         Number of neighbour slots of a per-neighbour block (the block then spans
         ``slots * width`` entries, slot-major, ascending in-neighbour index; padded
         slots are zeros), ``None`` for a plain block.
+    privileged : bool
+        The block holds information no agent measures or receives (the global
+        state appended for a centralised critic): a policy input refuses it
+        (:class:`agents.policy_input.PolicyInput`).
     """
 
     name: str
     start: int
     width: int
     slots: int | None = None
+    privileged: bool = False
 
     @property
     def size(self) -> int:

@@ -117,7 +117,7 @@ METRICS = (
 #: Controllers compared by default (issue 3 section 4).
 DEFAULT_CONTROLLERS = ("atcbaic", "atcbaic-nocomp", "lk", "dsc", "pid")
 #: Rows filled by learned policies (issue 4), loaded from :data:`MODELS_DIR`.
-LEARNED = ("ppo", "ppo-residual")
+LEARNED = ("ppo", "ppo-residual", "sac", "mappo")
 #: Shipped trained policies: ``models/<scenario>/<kind>/``.
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 #: Golden-metrics file guarded by tests/regression (regenerated only explicitly).

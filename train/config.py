@@ -29,10 +29,13 @@ from agents.policy_input import DEFAULT_MAX_NEIGHBOURS
 from agents.residual import ResidualConfig
 from agents.rollout import BENCH_X0_STD
 from masenv import scenarios
+from masenv.learner_view import LearnerOptions
 
 __all__ = [
     "KINDS",
+    "LEARNER_PRESET",
     "PPOConfig",
+    "SACConfig",
     "TrainConfig",
     "apply_overrides",
     "config_from_dict",
@@ -40,27 +43,46 @@ __all__ = [
     "parse_override",
 ]
 
-#: ``masenv train`` kinds -> bundle kinds of :mod:`agents.ppo`.
-KINDS: dict[str, str] = {"ppo": "ppo", "residual": "ppo-residual"}
+#: ``masenv train`` kinds -> bundle kinds of :mod:`agents.ppo`: PPO from scratch
+#: (shared, IPPO-style), PPO residual, SAC from scratch (shared, ISAC-style), PPO
+#: with a centralised critic (MAPPO-style, :mod:`agents.mappo`).
+KINDS: dict[str, str] = {
+    "ppo": "ppo",
+    "residual": "ppo-residual",
+    "sac": "sac",
+    "mappo": "mappo",
+}
+#: Kinds trained from scratch on the env's own action (the learner view applies).
+SCRATCH = ("ppo", "sac", "mappo")
+#: The learner view of the scratch kinds when ``TrainConfig.env`` is None
+#: (:class:`masenv.learner_view.LearnerOptions`): commands of +-2 (the
+#: designer's bound on the commands the task needs; see ``command_scale``) and
+#: the local consensus error with the filtered rates of xi, of the own output and
+#: of each received neighbour output. Issue 10's ablation (docs/drafts/rl-
+#: experiments.md) shows the raw env view (+-50 commands, outputs only) does not
+#: learn. Residuals act on the raw env (their base controller's command).
+LEARNER_PRESET = LearnerOptions(
+    command_scale=2.0, features=("xi", "xi_rate", "y_rate", "nb_rate")
+)
 #: Initial log-std per kind when ``PPOConfig.log_std_init`` is None.
 #: ppo: SB3's default 0 (std 1 in [-1, 1] units: explore the whole command range);
 #: residual: -2.5 (std 0.08 of beta): exploration small against the base
 #: controller's own command, as rl-zoo3 uses -2 .. -3.3 for continuous control and
 #: residual-RL recipes require (ecosystem notes 4.2).
-LOG_STD_INIT = {"ppo": 0.0, "residual": -2.5}
+LOG_STD_INIT = {"ppo": 0.0, "residual": -2.5, "sac": -1.0, "mappo": 0.0}
 #: Critic warm-up rollouts per kind when ``PPOConfig.critic_warmup_rollouts`` is
 #: None: residual 2 (the value of the base controller is learned before the actor
 #: moves, residual policy learning [Silver et al. 2018]); ppo 0 (nothing to keep).
-CRITIC_WARMUP = {"ppo": 0, "residual": 2}
+CRITIC_WARMUP = {"ppo": 0, "residual": 2, "sac": 0, "mappo": 0}
 #: Discount per kind when ``PPOConfig.gamma`` is None. ppo: SB3's 0.99 (2 s at the
 #: 20 ms RL period). residual: 0.995 (4 s): the residual acts through the base
 #: controller's adaptation and its graph neighbours over seconds; with 0.99 the
 #: trained residuals improved the next second and lost over the 20 s window
 #: (issue 4 notes: validation RMS rose from 17.3 to 29.9 mm in 1M steps).
-GAMMA = {"ppo": 0.99, "residual": 0.995}
+GAMMA = {"ppo": 0.99, "residual": 0.995, "sac": 0.99, "mappo": 0.99}
 #: Model-selection rules (see ``TrainConfig.select``) and the default per kind.
 SELECT_KINDS: tuple[str, ...] = ("best", "best-tv", "last")
-SELECT_DEFAULT = {"ppo": "best", "residual": "best-tv"}
+SELECT_DEFAULT = {"ppo": "best", "residual": "best-tv", "sac": "best", "mappo": "best"}
 
 
 def _check(owner: str, name: str, ok: bool, problem: str) -> None:
@@ -156,6 +178,85 @@ class PPOConfig:
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
+class SACConfig:
+    """SAC hyper-parameters (Stable-Baselines3 names), kind ``"sac"``.
+
+    Defaults are SB3's (``stable_baselines3.SAC``) except: ``learning_starts``
+    5000 (SB3: 100; a random policy's first episodes are not worth more),
+    ``buffer_size`` 1e6 transitions (SB3's), ``gradient_steps`` 2 per VecEnv step
+    (each step adds B x N transitions: with 2 copies x 5 agents, one gradient step
+    per 5 transitions), ``log_std_init`` -1 (SB3: -3 for gSDE only, 0 otherwise).
+    ``gamma`` None: :data:`GAMMA`.
+    """
+
+    learning_rate: float = 3e-4
+    buffer_size: int = 1_000_000
+    learning_starts: int = 5000
+    batch_size: int = 256
+    tau: float = 0.005
+    gamma: float | None = None
+    train_freq: int = 1
+    gradient_steps: int = 2
+    ent_coef: str = "auto"
+    target_entropy: str = "auto"
+    net_arch: tuple[int, ...] = (256, 256)
+    activation: str = "relu"
+    log_std_init: float | None = None
+    normalize_obs: bool = True
+    normalize_reward: bool = True
+    clip_obs: float = 10.0
+
+    def __post_init__(self) -> None:
+        o = "SACConfig"
+        for name in ("learning_rate", "tau", "clip_obs"):
+            v = getattr(self, name)
+            _check(o, name, _is_num(v) and v > 0, f"must be > 0, got {v!r}")
+        _check(o, "tau", self.tau <= 1, f"must be <= 1, got {self.tau!r}")
+        if self.gamma is not None:
+            g = self.gamma
+            _check(o, "gamma", _is_num(g) and 0 < g <= 1, f"in (0, 1], got {g!r}")
+        for name in ("buffer_size", "batch_size", "train_freq", "gradient_steps"):
+            v = getattr(self, name)
+            _check(o, name, _is_int(v) and v >= 1, f"must be an int >= 1, got {v!r}")
+        v = self.learning_starts
+        _check(o, "learning_starts", _is_int(v) and v >= 0, f"an int >= 0, got {v!r}")
+        for name in ("ent_coef", "target_entropy"):
+            v = getattr(self, name)
+            ok = v == "auto" or (isinstance(v, str) and v.startswith("auto_"))
+            if not ok and isinstance(v, str):
+                try:
+                    ok = math.isfinite(float(v)) and (name != "ent_coef" or float(v) > 0)
+                except ValueError:
+                    ok = False
+            _check(o, name, ok, f"'auto', 'auto_<init>' or a number (string), got {v!r}")
+        arch = tuple(self.net_arch)
+        object.__setattr__(self, "net_arch", arch)
+        _check(
+            o,
+            "net_arch",
+            bool(arch) and all(_is_int(h) and h >= 1 for h in arch),
+            f"needs positive layer sizes, got {arch!r}",
+        )
+        _check(
+            o,
+            "activation",
+            self.activation in ("tanh", "relu"),
+            f"tanh or relu, got {self.activation!r}",
+        )
+        if self.log_std_init is not None:
+            _check(o, "log_std_init", _is_num(self.log_std_init), "must be finite")
+
+    def sb3_kwargs(self) -> dict[str, Any]:
+        """Fields as SB3 takes them (numeric entropy settings as floats)."""
+        out = dataclasses.asdict(self)
+        for name in ("ent_coef", "target_entropy"):
+            v = out[name]
+            if not v.startswith("auto"):
+                out[name] = float(v)
+        return out
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
 class TrainConfig:
     """One ``masenv train`` run.
 
@@ -221,6 +322,12 @@ class TrainConfig:
         Hyper-parameters.
     residual : ResidualConfig
         Residual settings (kind ``"residual"``).
+    sac : SACConfig
+        Hyper-parameters of kind ``"sac"``.
+    env : LearnerOptions or None
+        The learner's view of the env (command scale, observation features, reward
+        terms; :mod:`masenv.learner_view`). ``None``: :data:`LEARNER_PRESET` for
+        the scratch kinds, the raw env for residuals (which must keep it).
     """
 
     kind: str = "residual"
@@ -244,7 +351,9 @@ class TrainConfig:
     progress_bar: bool = True
     tensorboard: bool = True
     ppo: PPOConfig = field(default_factory=PPOConfig)
+    sac: SACConfig = field(default_factory=SACConfig)
     residual: ResidualConfig = field(default_factory=ResidualConfig)
+    env: LearnerOptions | None = None
 
     def __post_init__(self) -> None:
         o = "TrainConfig"
@@ -301,6 +410,15 @@ class TrainConfig:
             raise TypeError(f"{o}.ppo: expected PPOConfig")
         if not isinstance(self.residual, ResidualConfig):
             raise TypeError(f"{o}.residual: expected ResidualConfig")
+        if not isinstance(self.sac, SACConfig):
+            raise TypeError(f"{o}.sac: expected SACConfig")
+        if self.env is not None and not isinstance(self.env, LearnerOptions):
+            raise TypeError(f"{o}.env: expected LearnerOptions or None")
+        if self.kind == "residual" and self.env is not None and not self.env.is_identity:
+            raise ValueError(
+                f"{o}.env: learner options apply to scratch learners; a residual "
+                "acts on its base controller's command (residual.* settings)"
+            )
 
     @property
     def policy_kind(self) -> str:
@@ -324,7 +442,29 @@ class TrainConfig:
             changes["vf_arch"] = ppo.net_arch
         if changes:
             top["ppo"] = dataclasses.replace(ppo, **changes)
+        sac_changes: dict[str, Any] = {}
+        if self.sac.gamma is None:
+            sac_changes["gamma"] = GAMMA["sac"]
+        if self.sac.log_std_init is None:
+            sac_changes["log_std_init"] = LOG_STD_INIT["sac"]
+        if sac_changes:
+            top["sac"] = dataclasses.replace(self.sac, **sac_changes)
+        if self.env is None:
+            top["env"] = LEARNER_PRESET if self.kind in SCRATCH else LearnerOptions()
         return dataclasses.replace(self, **top) if top else self
+
+    def section_default(self, name: str) -> Any:
+        """What an unset (None) section means, for dotted overrides into it."""
+        if name == "env":
+            return self.options
+        return None
+
+    @property
+    def options(self) -> LearnerOptions:
+        """The learner view (resolved: :data:`LEARNER_PRESET` / the raw env)."""
+        if self.env is not None:
+            return self.env
+        return LEARNER_PRESET if self.kind in SCRATCH else LearnerOptions()
 
 
 # ------------------------------------------------------------------ (de)serialise
@@ -354,7 +494,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
     def walk(prefix: str, obj: Mapping[str, Any]) -> None:
         for k, v in obj.items():
             key = f"{prefix}{k}"
-            if isinstance(v, Mapping) and k in ("ppo", "residual"):
+            if isinstance(v, Mapping) and k in ("ppo", "sac", "residual", "env"):
                 walk(key + ".", v)
             else:
                 flat.append((key, v))
@@ -384,6 +524,10 @@ def _hint_accepts(hint: Any, value: Any) -> Any:
         args = typing.get_args(hint)
         if not isinstance(value, (list, tuple)):
             raise TypeError(f"expected a sequence, got {value!r}")
+        if args and (len(args) != 2 or args[1] is not Ellipsis):  # fixed length
+            if len(value) != len(args):
+                raise TypeError(f"expected {len(args)} entries, got {value!r}")
+            return tuple(_hint_accepts(a, v) for a, v in zip(args, value, strict=True))
         inner = args[0] if args else Any
         return tuple(_hint_accepts(inner, v) for v in value)
     if origin is dict or hint is dict:
@@ -438,6 +582,8 @@ def _replace_path(obj: Any, path: Sequence[str], value: Any, full: str) -> Any:
         )
     if len(path) > 1:
         child = getattr(obj, head)
+        if child is None and hasattr(obj, "section_default"):
+            child = obj.section_default(head)  # an unset section: start at its default
         if not dataclasses.is_dataclass(child):
             raise TypeError(f"config field {full!r}: {head} is not a section")
         return dataclasses.replace(
@@ -475,7 +621,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "kind",
         choices=(*KINDS, "curve"),
-        help="ppo (scratch), residual, or curve (plot the learning curves of --runs)",
+        help="ppo, sac, mappo (scratch), residual, or curve (plot the learning "
+        "curves of --runs)",
     )
     parser.add_argument(
         "--runs",

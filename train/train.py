@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from stable_baselines3 import PPO
+from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
@@ -54,10 +54,13 @@ from agents.ppo import (
     rollout_learned,
 )
 from agents.residual import ResidualConfig
+from agents.sac import build_sac
 from masenv import metrics, scenarios
 from masenv.config import Scenario
 from train.benchmark import evaluate
 from train.config import (
+    PPOConfig,
+    SACConfig,
     TrainConfig,
     add_arguments,
     apply_overrides,
@@ -187,6 +190,7 @@ class ControlEvalCallback(BaseCallback):
             self.policy_input,
             train_config=_train_config_json(cfg),
             info={"timesteps": int(self.num_timesteps)},
+            options=cfg.options,
         )
 
     def _vecnormalize(self) -> VecNormalize | None:
@@ -355,33 +359,44 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
         residual,
         entries=cfg.policy_entries,
         max_neighbours=cfg.max_neighbours,
+        options=cfg.options,
+        critic_state=cfg.kind == "mappo",
     )
-    ppo = cfg.ppo
-    assert ppo.gamma is not None  # resolved
-    if ppo.normalize_obs or ppo.normalize_reward:
+    hp: PPOConfig | SACConfig = cfg.sac if cfg.kind == "sac" else cfg.ppo
+    assert hp.gamma is not None  # resolved
+    if hp.normalize_obs or hp.normalize_reward:
         venv = VecNormalize(
             venv,
-            norm_obs=ppo.normalize_obs,
-            norm_reward=ppo.normalize_reward,
-            clip_obs=ppo.clip_obs,
-            gamma=ppo.gamma,
+            norm_obs=hp.normalize_obs,
+            norm_reward=hp.normalize_reward,
+            clip_obs=hp.clip_obs,
+            gamma=hp.gamma,
         )
-    model: PPO = build_ppo(
-        venv,
-        cfg.policy_kind,
-        dataclasses.asdict(ppo),
-        seed=cfg.seed_offset + cfg.seed,
-    )
+    seed = cfg.seed_offset + cfg.seed
+    model: BaseAlgorithm
+    if cfg.kind == "sac":
+        model = build_sac(venv, cfg.sac.sb3_kwargs(), seed=seed)
+    else:
+        model = build_ppo(
+            venv,
+            cfg.policy_kind,
+            dataclasses.asdict(cfg.ppo),
+            seed=seed,
+            actor_dim=policy_input.size,
+        )
     formats = ["csv"] + (["tensorboard"] if cfg.tensorboard else [])
     model.set_logger(configure(str(out / "logs"), formats))
     callback = ControlEvalCallback(cfg, out, agents, policy_input)
     t0 = time.perf_counter()
+    cpu0 = time.process_time()
     model.learn(
         total_timesteps=cfg.timesteps,
         callback=CallbackList([callback]),
         progress_bar=cfg.progress_bar,
     )
     learn_s = time.perf_counter() - t0
+    learn_cpu_s = time.process_time() - cpu0
+    eval_s = sum(h.get("eval_s", 0.0) for h in callback.history)
     final = callback.run_eval()
     model.logger.dump(model.num_timesteps)
     last = callback.snapshot()
@@ -432,14 +447,24 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
         "timesteps": result.timesteps,
         "wall_s": wall,
         "learn_s": learn_s,
+        "learn_cpu_s": learn_cpu_s,
+        "eval_s_in_learn": eval_s,
         "fps_e2e": result.timesteps / learn_s if learn_s > 0 else None,
+        "env_steps_per_s": result.timesteps / scn.size / learn_s if learn_s > 0 else None,
         "best": callback.best,
         "final": final,
         "git_commit": info["git_commit"],
     }
     (out / "result.json").write_text(json.dumps(summary, indent=1) + "\n")
     prov = provenance(command)
-    prov.update(seed=cfg.seed, wall_s=wall, learn_s=learn_s, timesteps=result.timesteps)
+    prov.update(
+        seed=cfg.seed,
+        wall_s=wall,
+        learn_s=learn_s,
+        learn_cpu_s=learn_cpu_s,
+        cpu_s=time.process_time(),
+        timesteps=result.timesteps,
+    )
     text = json.dumps(prov, indent=1) + "\n"
     (out / "provenance.json").write_text(text)
     (policy_dir / "provenance.json").write_text(text)
