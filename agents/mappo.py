@@ -219,4 +219,4 @@ class CriticStateStepper:
     @property
     def diverged(self) -> BoolArray:
         """Diverged envs (B,)."""
-        return np.asarray(self.stepper.diverged)  # type: ignore[attr-defined]
+        return np.asarray(self.stepper.diverged)

@@ -350,8 +350,10 @@ class LearnedPolicy:
         size = self.policy_input.size
         shape = getattr(self.model.observation_space, "shape", None)
         critic = self.kind == "mappo"  # the critic's input: policy input + state
-        if shape is None or len(shape) != 1 or (
-            shape[0] < size if critic else shape[0] != size
+        if (
+            shape is None
+            or len(shape) != 1
+            or (shape[0] < size if critic else shape[0] != size)
         ):
             raise ValueError(
                 f"{o}.model: network input {shape}, policy input has ({size},)"

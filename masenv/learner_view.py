@@ -14,20 +14,21 @@ stepper) make that task learnable without changing what the environment is:
   (:class:`masenv.obs.Entry`, selectable by :class:`agents.policy_input.PolicyInput`)
   and computed by a compiled kernel from the observation alone, so they carry no
   information the agent does not measure or receive;
-* **reward terms** (training only): a scale and an absolute-error term.
+* **reward terms** (training only): a scale, an absolute-error term and a local
+  consensus-error term.
 
 Symbol table (per env b, agent j, RL step n of period h):
 
-=================  =====================  ==========  ===================================
-code               symbol                 shape       equation
-=================  =====================  ==========  ===================================
-``xi``             xi_j                   (B, N)      sum_k a_jk (y_j - y_k) + b_j (y_j - y_r)
-``xi_rate``        \dot{xi}_j^f           (B, N)      filtered backward difference of xi_j
-``y_rate``         \dot{y}_j^f            (B, N)      filtered backward difference of y_j
-``nb_rate``        \dot{y}_k^f            (B, N, S)   same for each received y_k (slot s)
-``xi_hist``        xi_j(t - m h)          (B, N, M)   the last M values of xi_j (m = 1..M)
-``alpha``          exp(-h / tau)          scalar      rate filter pole
-=================  =====================  ==========  ===================================
+===========  =============  =========  ========================================
+code         symbol         shape      equation
+===========  =============  =========  ========================================
+``xi``       xi_j           (B, N)     sum_k a_jk (y_j - y_k) + b_j (y_j - y_r)
+``xi_rate``  \dot{xi}_j^f   (B, N)     filtered backward difference of xi_j
+``y_rate``   \dot{y}_j^f    (B, N)     filtered backward difference of y_j
+``nb_rate``  \dot{y}_k^f    (B, N, S)  same for each received y_k (slot s)
+``xi_hist``  xi_j(t - m h)  (B, N, M)  the last M values of xi_j (m = 1..M)
+``alpha``    exp(-h / tau)  scalar     rate filter pole
+===========  =============  =========  ========================================
 
 .. math::
 
@@ -129,6 +130,11 @@ class LearnerOptions:
         Adds ``-abs_error_weight * |y_j - y_r|`` (true outputs) to the reward of
         agent j (training only; a shaping term whose gradient does not vanish
         near zero error, unlike the quadratic one), in [0, MAX_REWARD_FACTOR].
+    xi_weight : float
+        Adds ``-xi_weight * xi_j^2`` with the local consensus error of the *true*
+        outputs, ``sum_k a_jk (y_j - y_k) + b_j (y_j - y_r)`` (training only: a
+        local credit signal, since y_j - y_r of an unpinned agent is mostly its
+        neighbours' doing), in [0, MAX_REWARD_FACTOR].
     """
 
     command_scale: float | None = None
@@ -138,12 +144,15 @@ class LearnerOptions:
     xi_history: int = 4
     reward_scale: float = 1.0
     abs_error_weight: float = 0.0
+    xi_weight: float = 0.0
 
     def __post_init__(self) -> None:
         s = self.command_scale
         if s is not None and not (_real(s) and s > 0):
             raise _fail("command_scale", f"None or a number > 0, got {s!r}")
-        pairs = tuple(tuple(p) for p in self.command_scale_by_kind)
+        pairs: tuple[tuple[Any, ...], ...] = tuple(
+            tuple(p) for p in self.command_scale_by_kind
+        )
         for p in pairs:
             if len(p) != 2 or p[0] not in AGENT_KINDS or not (_real(p[1]) and p[1] > 0):
                 raise _fail(
@@ -162,16 +171,19 @@ class LearnerOptions:
         if not (_real(tau) and 0 < tau <= MAX_RATE_TAU):
             raise _fail("rate_tau", f"in (0, {MAX_RATE_TAU}] s, got {tau!r}")
         m = self.xi_history
-        if isinstance(m, bool) or not isinstance(m, int) or not 1 <= m <= MAX_XI_HISTORY:
+        if (
+            isinstance(m, bool)
+            or not isinstance(m, int)
+            or not 1 <= m <= MAX_XI_HISTORY
+        ):
             raise _fail("xi_history", f"an int in 1..{MAX_XI_HISTORY}, got {m!r}")
         r = self.reward_scale
         if not (_real(r) and 0 < r <= MAX_REWARD_FACTOR):
             raise _fail("reward_scale", f"in (0, {MAX_REWARD_FACTOR:g}], got {r!r}")
-        w = self.abs_error_weight
-        if not (_real(w) and 0 <= w <= MAX_REWARD_FACTOR):
-            raise _fail(
-                "abs_error_weight", f"in [0, {MAX_REWARD_FACTOR:g}], got {w!r}"
-            )
+        for name in ("abs_error_weight", "xi_weight"):
+            w = getattr(self, name)
+            if not (_real(w) and 0 <= w <= MAX_REWARD_FACTOR):
+                raise _fail(name, f"in [0, {MAX_REWARD_FACTOR:g}], got {w!r}")
 
     @property
     def is_identity(self) -> bool:
@@ -188,6 +200,7 @@ class LearnerOptions:
             "xi_history": self.xi_history,
             "reward_scale": self.reward_scale,
             "abs_error_weight": self.abs_error_weight,
+            "xi_weight": self.xi_weight,
         }
 
     @classmethod
@@ -204,9 +217,7 @@ class LearnerOptions:
             if key in kw:
                 if not isinstance(kw[key], (list, tuple)):
                     raise ValueError(f"LearnerOptions.{key}: expected a list")
-                kw[key] = tuple(
-                    tuple(v) if isinstance(v, list) else v for v in kw[key]
-                )
+                kw[key] = tuple(tuple(v) if isinstance(v, list) else v for v in kw[key])
         return cls(**kw)
 
 
@@ -380,10 +391,12 @@ class LearnerStepper:
                 f"layout ({lo.shape[0]} entries, the env has {self.layout.size})"
             )
         self._scale = command_scales(options, scn) / scn.sim.u_max
+        self._adj = np.asarray(scn.graph.adjacency, dtype=float)
+        self._pin = np.asarray(scn.graph.pinning, dtype=float)
         self._which = np.array([f in options.features for f in FEATURES])
         self._h = scn.sim.env_dt
         self._alpha = math.exp(-self._h / options.rate_tau)
-        self._clip = float(min(scn.sim.obs_clip, np.finfo(np.float32).max))
+        self._clip = min(float(scn.sim.obs_clip), float(np.finfo(np.float32).max))
         b, n, slots = self.num_envs, stepper.n_agents, self.layout.max_in_degree
         self._prev = np.zeros((b, n, 2 + slots))
         self._rate = np.zeros((b, n, 2 + slots))
@@ -486,12 +499,16 @@ class LearnerStepper:
         self._features(np.asarray(obs, dtype=np.float32), self._all, True)
         out = self._out.copy()
         opt = self.options
-        if opt.reward_scale != 1.0 or opt.abs_error_weight > 0.0:
+        if opt.reward_scale != 1.0 or opt.abs_error_weight > 0.0 or opt.xi_weight > 0:
             rew = opt.reward_scale * np.asarray(rew, dtype=np.float64)
+            y_r, _, _ = reference(self.scenario.leader, self.stepper.t)
+            y = np.clip(self.stepper.x[:, :, 0], -self._clip, self._clip)
             if opt.abs_error_weight > 0.0:
-                y_r, _, _ = reference(self.scenario.leader, self.stepper.t)
-                err = np.abs(self.stepper.x[:, :, 0] - y_r[:, None])
-                rew = rew - opt.abs_error_weight * np.minimum(err, self._clip)
+                rew = rew - opt.abs_error_weight * np.abs(y - y_r[:, None])
+            if opt.xi_weight > 0.0:
+                xi = (self._adj * (y[:, :, None] - y[:, None, :])).sum(axis=2)
+                xi += self._pin * (y - y_r[:, None])
+                rew = rew - opt.xi_weight * xi * xi
         return out, rew, diverged
 
     # ------------------------------------------------------------ pass-through
@@ -518,7 +535,7 @@ class LearnerStepper:
     @property
     def diverged(self) -> BoolArray:
         """Diverged envs (B,)."""
-        return np.asarray(self.stepper.diverged)  # type: ignore[attr-defined]
+        return np.asarray(self.stepper.diverged)
 
     def start_recording(self, n_steps: int) -> Any:
         """Plant-rate recording of the wrapped stepper (evaluation steppers)."""

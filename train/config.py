@@ -225,10 +225,14 @@ class SACConfig:
             ok = v == "auto" or (isinstance(v, str) and v.startswith("auto_"))
             if not ok and isinstance(v, str):
                 try:
-                    ok = math.isfinite(float(v)) and (name != "ent_coef" or float(v) > 0)
+                    ok = math.isfinite(float(v)) and (
+                        name != "ent_coef" or float(v) > 0
+                    )
                 except ValueError:
                     ok = False
-            _check(o, name, ok, f"'auto', 'auto_<init>' or a number (string), got {v!r}")
+            _check(
+                o, name, ok, f"'auto', 'auto_<init>' or a number (string), got {v!r}"
+            )
         arch = tuple(self.net_arch)
         object.__setattr__(self, "net_arch", arch)
         _check(
@@ -414,7 +418,11 @@ class TrainConfig:
             raise TypeError(f"{o}.sac: expected SACConfig")
         if self.env is not None and not isinstance(self.env, LearnerOptions):
             raise TypeError(f"{o}.env: expected LearnerOptions or None")
-        if self.kind == "residual" and self.env is not None and not self.env.is_identity:
+        if (
+            self.kind == "residual"
+            and self.env is not None
+            and not self.env.is_identity
+        ):
             raise ValueError(
                 f"{o}.env: learner options apply to scratch learners; a residual "
                 "acts on its base controller's command (residual.* settings)"

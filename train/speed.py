@@ -819,12 +819,57 @@ for _key, _zero, _kw, _label in (
         Case(key=_key, label=_label, build=_ppo_builder(_zero, _kw), default=False)
     )
 
-#: Cases ``masenv speed --ppo`` runs (SB3 defaults; the train-settings pair too).
+
+def _scratch_builder(zero_cost: bool) -> Callable[[BenchSettings], Runner]:
+    """PPO from scratch as ``masenv train ppo`` trains it: the learner view
+    (:data:`train.config.LEARNER_PRESET`), policy inputs, ``VecNormalize``,
+    :data:`PPO_TRAIN_KWARGS`; or the same sizes on a zero-cost stepper."""
+
+    def build(settings: BenchSettings) -> Runner:
+        try:
+            from stable_baselines3.common.vec_env import VecNormalize
+
+            from agents.ppo import make_vec_env
+            from masenv.vec_env import Sb3VecEnv
+            from train.config import LEARNER_PRESET
+        except ImportError as exc:  # the rl extra
+            raise CaseUnavailable(f"needs the rl extra ({exc})") from exc
+        venv: Any
+        venv, _ = make_vec_env(
+            "ppo", _scenario(settings), PPO_COPIES, options=LEARNER_PRESET
+        )
+        if zero_cost:
+            venv = Sb3VecEnv(core=NullStepper(venv.core))
+        venv = VecNormalize(venv, gamma=0.99)
+        return _PPOLoop(venv, dict(PPO_TRAIN_KWARGS), settings.seed)
+
+    return build
+
+
+for _key, _zero, _label in (
+    (
+        "ppo_scratch_train",
+        False,
+        "(P5) PPO e2e from scratch (learner view), n_steps=256 batch=512",
+    ),
+    (
+        "ppo_zero_cost_scratch_train",
+        True,
+        "(P6) PPO e2e, zero-cost env of (P5)'s sizes, n_steps=256 batch=512",
+    ),
+):
+    register_case(
+        Case(key=_key, label=_label, build=_scratch_builder(_zero), default=False)
+    )
+
+#: Cases ``masenv speed --ppo`` runs (SB3 defaults; the train-settings pairs too).
 PPO_CASES = (
     "ppo_residual",
     "ppo_zero_cost",
     "ppo_residual_train",
     "ppo_zero_cost_train",
+    "ppo_scratch_train",
+    "ppo_zero_cost_scratch_train",
 )
 
 
@@ -847,6 +892,17 @@ register_target(
         threshold=0.85,
         unit="ratio",
         value=_ppo_ratio("ppo_residual", "ppo_zero_cost"),
+    )
+)
+
+
+register_target(
+    Target(
+        key="ppo_scratch_vs_zero_cost",
+        label="(P5)/(P6) PPO e2e fps from scratch, env in the loop vs zero-cost env",
+        threshold=0.85,
+        unit="ratio",
+        value=_ppo_ratio("ppo_scratch_train", "ppo_zero_cost_scratch_train"),
     )
 )
 

@@ -182,7 +182,7 @@ class ControlEvalCallback(BaseCallback):
         assert venv is not None
         cfg = self.cfg
         return LearnedPolicy.from_training(
-            self.model,  # type: ignore[arg-type]
+            self.model,
             venv,
             cfg.policy_kind,
             cfg.scenario,
@@ -450,7 +450,9 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
         "learn_cpu_s": learn_cpu_s,
         "eval_s_in_learn": eval_s,
         "fps_e2e": result.timesteps / learn_s if learn_s > 0 else None,
-        "env_steps_per_s": result.timesteps / scn.size / learn_s if learn_s > 0 else None,
+        "env_steps_per_s": result.timesteps / scn.size / learn_s
+        if learn_s > 0
+        else None,
         "best": callback.best,
         "final": final,
         "git_commit": info["git_commit"],

@@ -40,14 +40,14 @@ def _reference_features(obs_seq, layout, h, tau, m):
         yk = obs_seq[..., i + 1].astype(float)
         xi = xi + a * (y - yk)
         nb_y.append((a, yk))
+
     def rate(v):
         out = np.zeros_like(v)
         for t in range(1, len(v)):
             out[t] = alpha * out[t - 1] + (1 - alpha) * (v[t] - v[t - 1]) / h
         return out
-    nb_rate = np.stack(
-        [np.where(a > 0, rate(yk), 0.0) for a, yk in nb_y], axis=-1
-    )
+
+    nb_rate = np.stack([np.where(a > 0, rate(yk), 0.0) for a, yk in nb_y], axis=-1)
     hist = np.stack(
         [xi[np.maximum(np.arange(len(xi)) - k, 0)] for k in range(1, m + 1)], axis=-1
     )
@@ -131,7 +131,9 @@ def test_partial_reset_restarts_only_those_envs() -> None:
     np.testing.assert_array_equal(after[0], before[0])  # env 0 untouched
     ent = {e.name: e for e in view.entries()}
     layout = ObsLayout.for_scenario(scn)
-    xi, *_ = _reference_features(after[None, :, :, : layout.size], layout, 0.02, 0.05, 3)
+    xi, *_ = _reference_features(
+        after[None, :, :, : layout.size], layout, 0.02, 0.05, 3
+    )
     np.testing.assert_allclose(after[1, :, ent["xi"].start], xi[0, 1], atol=1e-6)
     for name in ("xi_rate", "y_rate", "nb_rate"):  # a new episode: rates restart
         e = ent[name]
@@ -157,6 +159,30 @@ def test_reward_terms_scale_and_absolute_error() -> None:
     np.testing.assert_allclose(r1, want)
 
 
+def test_xi_reward_term_is_the_squared_local_consensus_error() -> None:
+    scn = short_scenario("default", 1.0, x0_std=0.3)
+    view = LearnerStepper(BatchedCore(scn, 2), LearnerOptions(xi_weight=0.7))
+    raw = BatchedCore(scn, 2)
+    view.reset([3, 4])
+    raw.reset([3, 4])
+    a = np.full((2, scn.size, 1), 0.25)
+    for _ in range(3):
+        _, r1, _ = view.step(a)
+        _, r0, _ = raw.step(a)
+    y_r, _, _ = reference(scn.leader, raw.t)
+    adj = np.asarray(scn.graph.adjacency, dtype=float)
+    pin = np.asarray(scn.graph.pinning, dtype=float)
+    want = np.array(r0, dtype=float)
+    for b in range(2):
+        y = raw.x[b, :, 0]
+        for j in range(scn.size):
+            xi = pin[j] * (y[j] - y_r[b])
+            xi += sum(adj[j, k] * (y[j] - y[k]) for k in range(scn.size))
+            want[b, j] -= 0.7 * xi**2
+    assert np.abs(want - np.asarray(r0)).max() > 0  # the term is not zero here
+    np.testing.assert_allclose(r1, want, rtol=1e-12, atol=1e-12)
+
+
 @pytest.mark.parametrize(
     ("field", "value"),
     [
@@ -171,6 +197,7 @@ def test_reward_terms_scale_and_absolute_error() -> None:
         ("xi_history", True),
         ("reward_scale", -1.0),
         ("abs_error_weight", math.inf),
+        ("xi_weight", -0.1),
     ],
 )
 def test_options_reject_bad_values_naming_the_field(field, value) -> None:

@@ -74,7 +74,12 @@ def test_policy_input_refuses_the_privileged_state_block() -> None:
     stepper = CriticStateStepper(venv.core)
     with pytest.raises(ValueError, match="privileged"):
         PolicyInput.for_source(("policy_input", "state"), entries_of(stepper), scn)
-    bad = dataclasses.replace(pin, entries=(*pin.entries, "state"), widths=(*pin.widths, 1), per_neighbour=(*pin.per_neighbour, False))
+    bad = dataclasses.replace(
+        pin,
+        entries=(*pin.entries, "state"),
+        widths=(*pin.widths, 1),
+        per_neighbour=(*pin.per_neighbour, False),
+    )
     with pytest.raises(ValueError, match="privileged"):
         bad.bind(entries_of(stepper), scn)
 
@@ -108,7 +113,8 @@ def test_scratch_bundles_round_trip_and_act_identically(kind, tmp_path) -> None:
     )
     pol.save(tmp_path / "b")
     back = LearnedPolicy.load(tmp_path / "b")
-    assert back.kind == kind and back.options == OPTS
+    assert back.kind == kind
+    assert back.options == OPTS
     r1 = rollout_learned(pol, scn, [7, 8], 0.4)
     r2 = rollout_learned(back, scn, [7, 8], 0.4)
     np.testing.assert_array_equal(r1.u, r2.u)
@@ -120,7 +126,12 @@ def test_learned_rollout_uses_the_policy_command_scale() -> None:
     venv, pin = make_vec_env("ppo", scn, 1, options=LearnerOptions(command_scale=0.5))
     model = build_ppo(venv, "ppo", _ppo_kwargs("ppo"), 0)
     pol = LearnedPolicy.from_training(
-        model, venv, "ppo", "default", None, pin,
+        model,
+        venv,
+        "ppo",
+        "default",
+        None,
+        pin,
         options=LearnerOptions(command_scale=0.5),
     )
     ro = rollout_learned(pol, scn, [0], 0.2)
