@@ -40,6 +40,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
+from agents.actuator_inverse import InverseStepper
 from agents.mappo import CentralCriticPolicy, CriticStateStepper
 from agents.policy_input import (
     DEFAULT_MAX_NEIGHBOURS,
@@ -188,9 +189,13 @@ def make_vec_env(
 
 
 def learner_view(stepper: Any, options: LearnerOptions | None) -> Any:
-    """``stepper`` seen through ``options`` (itself if they are the raw env)."""
+    """``stepper`` seen through ``options`` (itself if they are the raw env); with
+    ``options.actuator_inverse`` the core is first wrapped by the identified
+    actuator inverse (:class:`agents.actuator_inverse.InverseStepper`)."""
     if options is None or options.is_identity:
         return stepper
+    if options.actuator_inverse:
+        stepper = InverseStepper(stepper)
     return LearnerStepper(stepper, options)
 
 

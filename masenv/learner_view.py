@@ -135,6 +135,18 @@ class LearnerOptions:
         outputs, ``sum_k a_jk (y_j - y_k) + b_j (y_j - y_r)`` (training only: a
         local credit signal, since y_j - y_r of an unpinned agent is mostly its
         neighbours' doing), in [0, MAX_REWARD_FACTOR].
+    actuator_inverse : bool
+        The command entry of the action is the *desired actuator output* u_d
+        (scaled as above) and the motor command is the designer's identified
+        inverse of the actuator applied to it, ``u = sat(B_hat^{-1}[u_d])``: the
+        compensator the PID baseline and ATCBAIC run
+        (:func:`controllers.compensator.compensate`, built from
+        ``Scenario.nominal[j].actuator``, never the true actuator). Nominal
+        knowledge the scripted controllers get too, so it stays a fair option.
+        The controllers layer owns the inverse: :func:`agents.ppo.learner_view`
+        wraps the core with :class:`agents.actuator_inverse.InverseStepper`, and
+        :class:`LearnerStepper` refuses a stepper that does not apply it.
+        Default False (the policy commands the motor directly).
     """
 
     command_scale: float | None = None
@@ -145,6 +157,7 @@ class LearnerOptions:
     reward_scale: float = 1.0
     abs_error_weight: float = 0.0
     xi_weight: float = 0.0
+    actuator_inverse: bool = False
 
     def __post_init__(self) -> None:
         s = self.command_scale
@@ -184,6 +197,8 @@ class LearnerOptions:
             w = getattr(self, name)
             if not (_real(w) and 0 <= w <= MAX_REWARD_FACTOR):
                 raise _fail(name, f"in [0, {MAX_REWARD_FACTOR:g}], got {w!r}")
+        if not isinstance(self.actuator_inverse, bool):
+            raise _fail("actuator_inverse", f"a bool, got {self.actuator_inverse!r}")
 
     @property
     def is_identity(self) -> bool:
@@ -201,6 +216,7 @@ class LearnerOptions:
             "reward_scale": self.reward_scale,
             "abs_error_weight": self.abs_error_weight,
             "xi_weight": self.xi_weight,
+            "actuator_inverse": self.actuator_inverse,
         }
 
     @classmethod
@@ -378,6 +394,12 @@ class LearnerStepper:
     def __init__(self, stepper: BatchedStepper, options: LearnerOptions) -> None:
         if not isinstance(options, LearnerOptions):
             raise TypeError("LearnerStepper.options: expected LearnerOptions")
+        if options.actuator_inverse and not getattr(stepper, "applies_inverse", False):
+            raise ValueError(
+                "LearnerStepper: options.actuator_inverse needs a stepper that applies "
+                "the identified actuator inverse (agents.actuator_inverse."
+                "InverseStepper; agents.ppo.learner_view wraps it)"
+            )
         self.stepper = stepper
         self.options = options
         self.scenario = stepper.scenario
