@@ -34,6 +34,7 @@ from masenv.learner_view import LearnerOptions
 __all__ = [
     "KINDS",
     "LEARNER_PRESET",
+    "TEST_SEEDS",
     "PPOConfig",
     "SACConfig",
     "TrainConfig",
@@ -52,6 +53,9 @@ KINDS: dict[str, str] = {
     "sac": "sac",
     "mappo": "mappo",
 }
+#: The benchmark's test seeds (``masenv bench`` default, ``BenchConfig.seeds``):
+#: a run may neither train on them (copy seeds) nor select on them (eval seeds).
+TEST_SEEDS: tuple[int, ...] = (0, 1, 2, 3, 4)
 #: Kinds trained from scratch on the env's own action (the learner view applies).
 SCRATCH = ("ppo", "sac", "mappo")
 #: The learner view of the scratch kinds when ``TrainConfig.env`` is None
@@ -399,6 +403,24 @@ class TrainConfig:
             "eval_seeds",
             bool(seeds) and all(_is_int(s) and s >= 0 for s in seeds),
             "needs seeds >= 0",
+        )
+        held = sorted(set(seeds) & set(TEST_SEEDS))
+        _check(
+            o,
+            "eval_seeds",
+            not held,
+            f"{held} are test seeds of the benchmark ({TEST_SEEDS}): never train, "
+            "select or tune on them (issue 10 protocol)",
+        )
+        first = self.seed_offset + self.seed
+        copies = set(range(first, first + self.n_envs))
+        held = sorted(copies & set(TEST_SEEDS))
+        _check(
+            o,
+            "seed_offset",
+            not held,
+            f"training copies seeded {held}, test seeds of the benchmark "
+            f"({TEST_SEEDS}); keep seed_offset + seed >= {max(TEST_SEEDS) + 1}",
         )
         _check(o, "eval_horizon", _is_num(self.eval_horizon), "must be a number")
         _check(o, "eval_horizon", self.eval_horizon > 0, "must be > 0")

@@ -173,3 +173,15 @@ def test_overrides_are_typed_and_validated() -> None:
         PPOConfig(gamma=1.5)
     with pytest.raises(ValueError, match="scenario"):
         TrainConfig(scenario="nope")
+
+
+def test_runs_refuse_the_benchmark_test_seeds() -> None:
+    from train.benchmark import BenchConfig
+    from train.config import TEST_SEEDS
+
+    assert BenchConfig().seeds == TEST_SEEDS  # the guard follows the bench default
+    with pytest.raises(ValueError, match=r"TrainConfig\.eval_seeds: \[3\] are test"):
+        TrainConfig(kind="ppo", eval_seeds=(100, 3))
+    with pytest.raises(ValueError, match=r"TrainConfig\.seed_offset: training copies"):
+        TrainConfig(kind="ppo", seed_offset=0, seed=2, n_envs=8)
+    TrainConfig(kind="ppo", seed_offset=0, seed=5, n_envs=8)  # copies 5..12: fine
