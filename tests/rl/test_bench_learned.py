@@ -12,8 +12,12 @@ from train import benchmark
 
 @pytest.mark.parametrize("scenario", ["default", "backlash-mismatch"])
 def test_shipped_models_exist_and_are_small(scenario: str) -> None:
-    assert set(benchmark.available_learned(scenario)) == set(benchmark.LEARNED)
-    for kind in benchmark.LEARNED:
+    # ppo and ppo-residual ship for both; sac and mappo rows exist (LEARNED) but
+    # no sac or mappo model ships (issue 10: the best scratch learner is PPO)
+    shipped = benchmark.available_learned(scenario)
+    assert set(shipped) == {"ppo", "ppo-residual"}
+    assert set(shipped) <= set(benchmark.LEARNED)
+    for kind in shipped:
         path = benchmark.policy_path(scenario, kind)
         size = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
         assert size < 5 * 2**20, (path, size)
