@@ -481,6 +481,18 @@ def _sb3_version() -> str:
 
 
 # --------------------------------------------------------------- learning curve
+def wide_range(series: Sequence[Any]) -> bool:
+    """True if the positive data of ``series`` spans more than
+    :data:`LOG_SCALE_RANGE` (max/min): the curve axes then use a log scale. The
+    data's range, not the axis limits (their autoscale margin goes below 0)."""
+    parts = [np.asarray(y, dtype=float).ravel() for y in series]
+    data = np.concatenate(parts) if parts else np.zeros(0)
+    data = data[np.isfinite(data)]
+    if data.size == 0 or data.min() <= 0:
+        return False
+    return bool(data.max() / data.min() > LOG_SCALE_RANGE)
+
+
 def plot_learning_curves(
     runs: Sequence[str | Path], out: str | Path, labels: Sequence[str] | None = None
 ) -> Path:
@@ -540,8 +552,7 @@ def plot_learning_curves(
     ax_rms.legend(fontsize=8)
     ax_tv.set_ylabel("validation mean TV(u)")
     for ax in (ax_rms, ax_tv):  # log only for wide ranges (PPO from scratch)
-        lo, hi = ax.get_ylim()
-        if lo > 0 and hi / lo > LOG_SCALE_RANGE:
+        if wide_range([ln.get_ydata() for ln in ax.get_lines()]):
             ax.set_yscale("log")
     ax_tv.set_xlabel("timesteps")
     fig.suptitle("masenv train: held-out validation seeds, second half of 40 s")

@@ -185,3 +185,13 @@ def test_runs_refuse_the_benchmark_test_seeds() -> None:
     with pytest.raises(ValueError, match=r"TrainConfig\.seed_offset: training copies"):
         TrainConfig(kind="ppo", seed_offset=0, seed=2, n_envs=8)
     TrainConfig(kind="ppo", seed_offset=0, seed=5, n_envs=8)  # copies 5..12: fine
+
+
+def test_learning_curves_use_a_log_scale_for_wide_ranges() -> None:
+    from train.train import LOG_SCALE_RANGE, wide_range
+
+    # regression: the check read the axis limits, whose margin is below 0 -> never log
+    assert wide_range([[3000.0, 900.0], [150.0, 140.0]])
+    assert not wide_range([[150.0, 140.0], [LOG_SCALE_RANGE * 7.0]])  # 20x of 7 = 140
+    assert not wide_range([[0.0, 5000.0]])  # a zero: no log axis
+    assert not wide_range([])
