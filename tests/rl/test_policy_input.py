@@ -186,7 +186,7 @@ def _set_var(value):
         ),
         (_set_var(lambda v: v[:-1]), r"obs_norm\.var'?: expected 27 values"),
         (lambda m: m.pop("kind"), r"missing field 'kind'"),
-        (lambda m: m.update(kind="sac"), r"field 'kind' 'sac'"),
+        (lambda m: m.update(kind="td3"), r"field 'kind' 'td3'"),
         (lambda m: m.update(format=1), r"field 'format' is 1"),
         (lambda m: m.pop("policy_input"), r"missing field 'policy_input'"),
         (
