@@ -189,3 +189,25 @@ def test_provenance_hashes_every_kernel_module() -> None:
             assert str(f.relative_to(root)) in hashed
     for module in ("plant", "history", "observe", "compile", "leader", "vecmath"):
         assert f"masenv/{module}.py" in hashed
+
+
+def test_runs_refuse_the_benchmark_test_seeds() -> None:
+    from train.benchmark import BenchConfig
+    from train.config import TEST_SEEDS
+
+    assert BenchConfig().seeds == TEST_SEEDS  # the guard follows the bench default
+    with pytest.raises(ValueError, match=r"TrainConfig\.eval_seeds: \[3\] are test"):
+        TrainConfig(kind="ppo", eval_seeds=(100, 3))
+    with pytest.raises(ValueError, match=r"TrainConfig\.seed_offset: training copies"):
+        TrainConfig(kind="ppo", seed_offset=0, seed=2, n_envs=8)
+    TrainConfig(kind="ppo", seed_offset=0, seed=5, n_envs=8)  # copies 5..12: fine
+
+
+def test_learning_curves_use_a_log_scale_for_wide_ranges() -> None:
+    from train.train import LOG_SCALE_RANGE, wide_range
+
+    # regression: the check read the axis limits, whose margin is below 0 -> never log
+    assert wide_range([[3000.0, 900.0], [150.0, 140.0]])
+    assert not wide_range([[150.0, 140.0], [LOG_SCALE_RANGE * 7.0]])  # 20x of 7 = 140
+    assert not wide_range([[0.0, 5000.0]])  # a zero: no log axis
+    assert not wide_range([])
