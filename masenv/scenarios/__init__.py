@@ -15,7 +15,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 from masenv.config import Scenario, scenario_from_json
-from masenv.scenarios import paper, variants
+from masenv.scenarios import backlash, paper, variants
 from masenv.scenarios.variants import random_scenario
 
 __all__ = ["get", "names", "random_scenario", "register", "resolve"]
@@ -36,6 +36,10 @@ _REGISTRY: dict[str, Callable[[], Scenario]] = {
     "backlash-mismatch": variants.backlash_mismatch,
     "large-20": lambda: variants.large(20, LARGE_SEEDS[20]),
     "large-100": lambda: variants.large(100, LARGE_SEEDS[100]),
+    "backlash-wide-drift": backlash.wide_drift,
+    "backlash-asym": backlash.asym,
+    "backlash-unknown": backlash.unknown,
+    "backlash-pi-mismatch": backlash.pi_mismatch,
 }
 
 
