@@ -117,7 +117,14 @@ METRICS = (
 #: Controllers compared by default (issue 3 section 4).
 DEFAULT_CONTROLLERS = ("atcbaic", "atcbaic-nocomp", "lk", "dsc", "pid")
 #: Rows filled by learned policies (issue 4), loaded from :data:`MODELS_DIR`.
-LEARNED = ("ppo", "ppo-residual")
+LEARNED = ("ppo", "ppo-residual", "ppo-residual-nocomp")
+#: Policy kind a learned row loads (``ppo-residual-nocomp``: a residual bundle whose
+#: base controller runs without backlash inverse, issue 11).
+LEARNED_KIND = {
+    "ppo": "ppo",
+    "ppo-residual": "ppo-residual",
+    "ppo-residual-nocomp": "ppo-residual",
+}
 #: Shipped trained policies: ``models/<scenario>/<kind>/``.
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 #: Golden-metrics file guarded by tests/regression (regenerated only explicitly).
@@ -175,6 +182,7 @@ class BenchConfig:
     policies: dict[str, str] = field(default_factory=dict)
     command: str = ""
     chunk_size: int = DEFAULT_CHUNK
+    decompose: bool = False
 
     def __post_init__(self) -> None:
         o = "BenchConfig"
@@ -525,6 +533,15 @@ def available_learned(scenario: str | Scenario) -> tuple[str, ...]:
     return tuple(k for k in LEARNED if policy_path(scenario, k).exists())
 
 
+def learned_row(pol: Any) -> str:
+    """The bench row of a loaded policy: its kind, or ``ppo-residual-nocomp`` for a
+    residual whose base controller has ``backlash_compensation=False``."""
+    kind = str(pol.kind)
+    res = getattr(pol, "residual", None)
+    nocomp = res is not None and res.base_options.get("backlash_compensation") is False
+    return "ppo-residual-nocomp" if kind == "ppo-residual" and nocomp else kind
+
+
 def _bundle_dir(path: str | Path) -> Path:
     root = Path(path)
     return root.parent if root.is_file() else root
@@ -675,9 +692,9 @@ def _learned_bundle(cfg: BenchConfig, kind: str, base: Scenario) -> tuple[str, s
             "--policy",
         )
     pol, digest = load_policy(path)
-    if pol.kind != kind:
+    if learned_row(pol) != kind:
         raise BenchError(
-            f"{path} holds a {pol.kind!r} policy, not {kind!r}", "--policy"
+            f"{path} holds a {learned_row(pol)!r} policy, not {kind!r}", "--policy"
         )
     return str(_bundle_dir(path).resolve()), digest
 
@@ -920,7 +937,28 @@ def run(cfg: BenchConfig) -> tuple[dict[str, Any], dict[str, Rollout]]:
     The traces hold the first seed of every controller only (shape (1, T, N)).
     """
     results = run_serial(plan(cfg), cfg.progress)
-    return merge(cfg, results), figure_traces(results)
+    return attach_decomposition(cfg, merge(cfg, results)), figure_traces(results)
+
+
+def attach_decomposition(cfg: BenchConfig, doc: dict[str, Any]) -> dict[str, Any]:
+    """``doc`` with the error decomposition of ``cfg`` if ``cfg.decompose``.
+
+    The decomposition's rows (some of them privileged oracles) live under
+    ``doc["decomposition"]``, never under ``doc["controllers"]``: the fair
+    comparison, the claims and the figures do not see them.
+    """
+    if not cfg.decompose:
+        return doc
+    from train.decompose import decompose
+
+    dec = decompose(
+        cfg.scenario,
+        cfg.seeds,
+        cfg.horizon,
+        window=(float(doc["window"][0]), float(doc["window"][1])),
+        x0_std=cfg.x0_std,
+    )
+    return {**doc, "decomposition": dec.to_dict()}
 
 
 def _machine() -> str:
@@ -1103,8 +1141,13 @@ def write(
         stage = run_dir.path
         (stage / "results.json").write_text(json.dumps(doc, indent=1))
         table = markdown_table(doc)
+        extra = ""
+        if "decomposition" in doc:
+            from train.decompose import markdown as decomposition_markdown
+
+            extra = "\n" + decomposition_markdown(doc["decomposition"]) + "\n"
         (stage / "results.md").write_text(
-            table + "\n\n" + "\n".join(claim_lines(doc)) + "\n"
+            table + "\n\n" + "\n".join(claim_lines(doc)) + "\n" + extra
         )
         (stage / "results.csv").write_text(csv_text(doc))
         if figures and figures_skip_reason() is None:
@@ -1215,6 +1258,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"seeds per batch (task); bounds the memory (default {DEFAULT_CHUNK})",
     )
     parser.add_argument("--out", default="results", help="output directory")
+    parser.add_argument(
+        "--decompose",
+        action="store_true",
+        help="also print the error decomposition (nocomp / identified / adaptive "
+        "inverse and the privileged oracle rows: true inverse, ideal actuators, "
+        "true neighbour rates) and each cause's share of the RMS",
+    )
     parser.add_argument("--no-figures", action="store_true")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument(
@@ -1268,6 +1318,7 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
         figures=not args.no_figures,
         progress=not args.no_progress,
         chunk_size=args.chunk_size,
+        decompose=args.decompose,
         command=(
             f"masenv bench --scenario {args.scenario} --controllers "
             f"{names} {seeds_text} --horizon {args.horizon:g}"
@@ -1278,6 +1329,7 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
             )
             + "".join(f" --policy {p}" for p in args.policy)
             + "".join(f" --set {o}" for o in args.set)
+            + (" --decompose" if args.decompose else "")
         ),
     )
 
@@ -1301,12 +1353,17 @@ def cli(args: argparse.Namespace) -> int:
         figures = False
     start = time.perf_counter()
     results = run_serial(tasks, cfg.progress)
-    doc = merge(cfg, results)
+    doc = attach_decomposition(cfg, merge(cfg, results))
     out = write(doc, figure_traces(results), cfg.out, figures=figures)
     print(markdown_table(doc))
     print()
     for line in claim_lines(doc):
         print(line)
+    if "decomposition" in doc:
+        from train.decompose import markdown as decomposition_markdown
+
+        print()
+        print(decomposition_markdown(doc["decomposition"]))
     print(
         f"\n{len(cfg.controllers)} controllers x {len(cfg.seeds)} seeds x "
         f"{cfg.horizon:g} s in {len(tasks)} tasks, "
@@ -1341,7 +1398,7 @@ def _policy_args(paths: Sequence[str]) -> dict[str, str]:
     out: dict[str, str] = {}
     for path in paths:
         pol, _ = load_policy(path)
-        kind = pol.kind
+        kind = learned_row(pol)
         if kind in out:
             raise BenchError(
                 f"--policy: two {kind} policies given ({out[kind]}, {path})", "--policy"

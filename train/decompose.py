@@ -63,7 +63,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -76,7 +76,6 @@ from masenv.config import ActuatorConfig, Scenario
 from masenv.core import BatchedCore
 from masenv.graph import neighbour_table
 from masenv.leader import reference
-from masenv.obs import ObsLayout
 
 __all__ = [
     "ADAPTIVE_CONTROLLER",
@@ -140,8 +139,7 @@ def ideal_scenario(scn: Scenario) -> Scenario:
     actuator alone.
     """
     agents = tuple(
-        dataclasses.replace(a, actuator=ActuatorConfig(kind="none"))
-        for a in scn.agents
+        dataclasses.replace(a, actuator=ActuatorConfig(kind="none")) for a in scn.agents
     )
     return scn.replace(agents=agents)
 
@@ -256,10 +254,11 @@ class Decomposition:
 def _shares(r: dict[str, Any]) -> dict[str, Any]:
     """Shares from row RMS values ``r[name]`` (floats or arrays)."""
     r0 = r["nocomp"]
+    nan = r0 * math.nan
 
     def diff(a: str, b: str) -> Any:
         if a not in r or b not in r:
-            return r0 * math.nan
+            return nan
         return (r[a] - r[b]) / r0
 
     return {
@@ -267,7 +266,9 @@ def _shares(r: dict[str, Any]) -> dict[str, Any]:
         "inverse": diff("nocomp", "oracle-inverse"),
         "ident": diff("identified", "oracle-inverse"),
         "chain": diff("ideal-actuator", "ideal+neighbours"),
-        "rest": r["ideal+neighbours"] / r0 if "ideal+neighbours" in r else r0 * math.nan,
+        "rest": r["ideal+neighbours"] / r0
+        if "ideal+neighbours" in r
+        else r0 * math.nan,
     }
 
 
@@ -348,7 +349,7 @@ def decompose(
     team = {k: v["team_rms"] for k, v in rows.items() if not v["diverged"]}
     agent = {k: np.asarray(v["rms"]) for k, v in rows.items() if not v["diverged"]}
     if "nocomp" not in team:
-        nan = {k: math.nan for k in SHARES}
+        nan = dict.fromkeys(SHARES, math.nan)
         return Decomposition(
             base.name,
             tuple(a.name for a in base.agents),
@@ -363,17 +364,19 @@ def decompose(
     )
 
 
-def markdown(dec: Decomposition) -> str:
-    """The decomposition as two markdown tables (rows, then shares)."""
-    head = "| row | privileged | " + " | ".join(dec.agents) + " | team | TV(u) |"
+def markdown(dec: Decomposition | Mapping[str, Any]) -> str:
+    """The decomposition (or its :meth:`Decomposition.to_dict`) as markdown tables."""
+    doc = dec.to_dict() if isinstance(dec, Decomposition) else dec
+    agents = list(doc["agents"])
+    head = "| row | privileged | " + " | ".join(agents) + " | team | TV(u) |"
     lines = [
-        f"Error decomposition on {dec.scenario} (RMS in mm; privileged rows are "
-        "oracles, not part of the fair comparison)",
+        f"Error decomposition on {doc['scenario']} (RMS in mm; ORACLE rows use "
+        "privileged information and are not part of the fair comparison)",
         "",
         head,
-        "|" + "---|" * (len(dec.agents) + 4),
+        "|" + "---|" * (len(agents) + 4),
     ]
-    for name, row in dec.rows.items():
+    for name, row in doc["rows"].items():
         mark = "ORACLE" if row["privileged"] else "fair"
         cells = " | ".join(f"{1e3 * v:.2f}" for v in row["rms"])
         div = f" (diverged {row['diverged']})" if row["diverged"] else ""
@@ -383,10 +386,10 @@ def markdown(dec: Decomposition) -> str:
         )
     lines += [
         "",
-        "| share of RMS(nocomp) | " + " | ".join(dec.agents) + " | team |",
-        "|" + "---|" * (len(dec.agents) + 2),
+        "| share of RMS(nocomp) | " + " | ".join(agents) + " | team |",
+        "|" + "---|" * (len(agents) + 2),
     ]
     for key in SHARES:
-        cells = " | ".join(f"{100 * v:.1f} %" for v in dec.agent_shares[key])
-        lines.append(f"| {key} | {cells} | {100 * dec.shares[key]:.1f} % |")
+        cells = " | ".join(f"{100 * v:.1f} %" for v in doc["agent_shares"][key])
+        lines.append(f"| {key} | {cells} | {100 * doc['shares'][key]:.1f} % |")
     return "\n".join(lines)

@@ -23,8 +23,9 @@ name                       what the plant has / what the designer knows
                            backlash of the same mean width
 ``backlash-unknown``       the wide gaps (no drift); the designer knows only
                            that there is backlash: nominal actuator = a
-                           zero-width backlash of unit slope (its inverse is the
-                           identity, so ``atcbaic`` = ``atcbaic-nocomp``)
+                           zero-width backlash of unit slope (its inverse adds
+                           no gap offset: ``atcbaic`` is within 1 % of
+                           ``atcbaic-nocomp`` there)
 ``backlash-pi-mismatch``   structural mismatch: true Prandtl-Ishlinskii
                            actuators (method-spec 3.2) with thresholds
                            :data:`PI_THRESHOLD_FACTOR` x the defaults; the
@@ -132,15 +133,19 @@ def asym() -> Scenario:
         )
         agents.append(dataclasses.replace(a, actuator=true))
         nominal.append(dataclasses.replace(nom, actuator=ident))
-    return scn.replace(name="backlash-asym", agents=tuple(agents), nominal=tuple(nominal))
+    return scn.replace(
+        name="backlash-asym", agents=tuple(agents), nominal=tuple(nominal)
+    )
 
 
 def unknown() -> Scenario:
     """Wide static gaps; the designer knows only that there is backlash.
 
     Nominal actuator: ``backlash`` of unit slope and zero width (no parameter
-    identified; its inverse is the identity), channel gain ``1.2 b`` (the paper's
-    20 % over-estimate of the gain, without the unknown slope).
+    identified; its inverse adds no gap offset), channel gain ``1.2 b`` (the
+    paper's 20 % over-estimate of the gain, without the unknown slope). A residual
+    deriving its authority from the identified gaps (``beta=None``) gets only
+    ``beta_floor`` here: give it an explicit ``beta``.
     """
     scn = wide_drift(drift=0.0, name="backlash-unknown")
     nominal = tuple(

@@ -12,8 +12,9 @@ from train import benchmark
 
 @pytest.mark.parametrize("scenario", ["default", "backlash-mismatch"])
 def test_shipped_models_exist_and_are_small(scenario: str) -> None:
-    assert set(benchmark.available_learned(scenario)) == set(benchmark.LEARNED)
-    for kind in benchmark.LEARNED:
+    shipped = {"ppo", "ppo-residual"}
+    assert shipped <= set(benchmark.available_learned(scenario))
+    for kind in benchmark.available_learned(scenario):
         path = benchmark.policy_path(scenario, kind)
         size = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
         assert size < 5 * 2**20, (path, size)
