@@ -322,6 +322,9 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
         Paths, wall times and the validation history.
     """
     start = time.perf_counter()
+    # provenance of the code the run imports, taken before training: a checkout
+    # that moves during a long run (a merge) must not be recorded as its source
+    prov = provenance(command)
     cfg = cfg.resolved()
     torch.set_num_threads(cfg.torch_threads)
     out = Path(cfg.out)
@@ -381,7 +384,7 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
         if use_best
         else final["timesteps"],
         "validation": (callback.best or final) if use_best else final,
-        "git_commit": _git_commit(),
+        "git_commit": prov["git_commit"],
         "versions": {
             "python": platform.python_version(),
             "torch": torch.__version__,
@@ -421,8 +424,14 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
         "git_commit": info["git_commit"],
     }
     (out / "result.json").write_text(json.dumps(summary, indent=1) + "\n")
-    prov = provenance(command)
+    after = provenance(command)
+    changed = sorted(
+        f
+        for f in {*prov["sha256"], *after["sha256"]}
+        if prov["sha256"].get(f) != after["sha256"].get(f)
+    )
     prov.update(seed=cfg.seed, wall_s=wall, learn_s=learn_s, timesteps=result.timesteps)
+    prov["sources_changed_during_run"] = changed
     text = json.dumps(prov, indent=1) + "\n"
     (out / "provenance.json").write_text(text)
     (policy_dir / "provenance.json").write_text(text)

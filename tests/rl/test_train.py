@@ -189,3 +189,29 @@ def test_provenance_hashes_every_kernel_module() -> None:
             assert str(f.relative_to(root)) in hashed
     for module in ("plant", "history", "observe", "compile", "leader", "vecmath"):
         assert f"masenv/{module}.py" in hashed
+
+
+def test_provenance_is_taken_before_training(tmp_path, monkeypatch) -> None:
+    """Regression (issue 11 runs): a merge into the checkout during a long run was
+    recorded as the model's commit and source hashes, because provenance was read
+    after training. Now the start state is recorded and any change is listed."""
+    import train.train as tt
+
+    real = tt.provenance
+    calls = []
+
+    def moving_checkout(command=None):
+        prov = real(command)
+        if calls:  # the tree "moves" after the first call
+            prov["git_commit"] = "f" * 40
+            prov["sha256"] = {**prov["sha256"], "controllers/atcbaic.py": "0" * 64}
+        calls.append(prov["git_commit"])
+        return prov
+
+    monkeypatch.setattr(tt, "provenance", moving_checkout)
+    res = main(tiny_config(tmp_path, "prov"))
+    prov = json.loads((res.out / "provenance.json").read_text())
+    assert prov["git_commit"] == calls[0] != "f" * 40
+    assert prov["sources_changed_during_run"] == ["controllers/atcbaic.py"]
+    summary = json.loads((res.out / "result.json").read_text())
+    assert summary["git_commit"] == calls[0]
