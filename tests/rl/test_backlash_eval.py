@@ -45,3 +45,20 @@ def test_gain_split_arithmetic(monkeypatch):
     assert split["gain"] == pytest.approx(0.010)
     assert split["gain_ideal"] == pytest.approx(0.002)
     assert split["backlash_share_of_gain"] == pytest.approx(0.8)
+
+
+@pytest.mark.parametrize(
+    ("scenario", "row"),
+    [
+        ("backlash-unknown", "ppo-residual-nocomp"),
+        ("backlash-wide-drift", "ppo-residual"),
+    ],
+)
+def test_shipped_backlash_models_load_as_their_rows(scenario, row):
+    assert row in benchmark.available_learned(scenario)
+    path = benchmark.policy_path(scenario, row)
+    pol, _ = benchmark.load_policy(path)
+    assert benchmark.learned_row(pol) == row
+    assert (path / "PROVENANCE.md").exists()
+    size = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
+    assert size < 5 * 2**20
