@@ -45,14 +45,13 @@ from typing import Any
 import numpy as np
 
 import controllers
-from agents.rollout import BENCH_X0_STD, Rollout, rollout
+from agents.rollout import BENCH_X0_STD, rollout
 from agents.scripted import ScriptedPolicy
 from masenv import metrics, scenarios
 from masenv.config import Scenario
 from masenv.scenarios import backlash
 from train.benchmark import (
     bench_scenario,
-    evaluate,
     learned_row,
     load_policy,
     parse_seeds,
@@ -62,6 +61,7 @@ from train.decompose import (
     decompose,
     ideal_scenario,
     oracle_scenario,
+    row_metrics,
 )
 from train.outputs import write_file_atomic
 
@@ -71,19 +71,6 @@ __all__ = ["SWEEP_FACTORS", "fair_rows", "gain_split", "report", "row", "sweep"]
 SWEEP_FACTORS = (0.5, 0.75, 1.0, 1.5, 2.0, 2.5, 3.0)
 #: Base controller of each learned row.
 _BASE = {"ppo-residual": "atcbaic", "ppo-residual-nocomp": "atcbaic-nocomp"}
-
-
-def _summary(scn: Scenario, ro: Rollout, window: tuple[float, float]) -> dict:
-    per = evaluate(scn, ro, window)
-    rms = np.nanmean(per["rms"], axis=0)
-    tv = np.nanmean(per["u_tv"], axis=0)
-    return {
-        "rms": [float(v) for v in rms],
-        "team_rms": float(np.mean(rms)),
-        "u_tv": [float(v) for v in tv],
-        "team_u_tv": float(np.mean(tv)),
-        "diverged": int(ro.diverged.sum()),
-    }
 
 
 def row(
@@ -103,7 +90,7 @@ def row(
         from agents.ppo import rollout_learned
 
         ro = rollout_learned(what, scn, seeds, horizon, x0_std=x0_std)
-    return _summary(bench, ro, window)
+    return row_metrics(bench, ro, window)
 
 
 def fair_rows() -> tuple[str, ...]:

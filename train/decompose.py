@@ -88,6 +88,7 @@ __all__ = [
     "markdown",
     "neighbour_oracle_rollout",
     "oracle_scenario",
+    "row_metrics",
 ]
 
 #: Registry name of the classical online anchor (adaptive backlash inverse).
@@ -272,7 +273,10 @@ def _shares(r: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-def _metrics(scn: Scenario, ro: Rollout, window: tuple[float, float]) -> dict[str, Any]:
+def row_metrics(
+    scn: Scenario, ro: Rollout, window: tuple[float, float]
+) -> dict[str, Any]:
+    """Per-agent seed-mean RMS and TV(u), their team means, divergences."""
     from train.benchmark import evaluate
 
     per = evaluate(scn, ro, window)
@@ -337,14 +341,14 @@ def decompose(
         rows[row] = {
             "privileged": info[row].privileged,
             "what": info[row].what,
-            **_metrics(scn, ro, win),
+            **row_metrics(scn, ro, win),
         }
     if neighbours:
         ro = neighbour_oracle_rollout(base, seeds)
         rows["ideal+neighbours"] = {
             "privileged": True,
             "what": info["ideal+neighbours"].what,
-            **_metrics(base, ro, win),
+            **row_metrics(base, ro, win),
         }
     team = {k: v["team_rms"] for k, v in rows.items() if not v["diverged"]}
     agent = {k: np.asarray(v["rms"]) for k, v in rows.items() if not v["diverged"]}
