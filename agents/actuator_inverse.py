@@ -51,7 +51,7 @@ def apply_inverse(
     advancing ``state[b, j]`` in place."""
     for b in range(act.shape[0]):
         for j in range(act.shape[1]):
-            u = compensate(act[b, j, 0] * u_max, u_max, par[j], state[b, j])
+            u = compensate(act[b, j, 0] * u_max, u_max, par[j], 0, state[b, j], 0)
             act[b, j, 0] = u / u_max
 
 

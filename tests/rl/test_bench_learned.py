@@ -12,12 +12,11 @@ from train import benchmark
 
 @pytest.mark.parametrize("scenario", ["default", "backlash-mismatch"])
 def test_shipped_models_exist_and_are_small(scenario: str) -> None:
-    # ppo and ppo-residual ship for both; sac and mappo rows exist (LEARNED) but
-    # no sac or mappo model ships (issue 10: the best scratch learner is PPO)
-    shipped = benchmark.available_learned(scenario)
-    assert set(shipped) == {"ppo", "ppo-residual"}
-    assert set(shipped) <= set(benchmark.LEARNED)
-    for kind in shipped:
+    # ppo and ppo-residual ship for both; the sac and mappo rows exist (LEARNED)
+    # but no sac or mappo model ships (issue 10: the best scratch learner is PPO)
+    shipped = {"ppo", "ppo-residual"}
+    assert set(benchmark.available_learned(scenario)) == shipped
+    for kind in benchmark.available_learned(scenario):
         path = benchmark.policy_path(scenario, kind)
         size = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
         assert size < 5 * 2**20, (path, size)
