@@ -991,8 +991,17 @@ def measure_memory(
         :data:`MEMORY_FLAT_BYTES`).
     """
     scn = scenarios.get(scenario) if isinstance(scenario, str) else scenario
-    env = ConsensusEnv(scn, max_cycles=10 * steps + 1)
+    # One episode longer than 10 L, so both runs step inside one episode: a reset's
+    # transient buffers (history weights, leader table) in the 10 L run only would
+    # read as growth with episode length (it did: +149 KiB from resets alone).
+    n_steps = 10 * steps + 1
+    sim = dataclasses.replace(scn.sim, horizon=n_steps * scn.sim.env_dt)
+    scn = dataclasses.replace(scn, sim=sim)
+    env = ConsensusEnv(scn, max_cycles=n_steps)
     loop = _ParallelLoop(env, scn.sim.env_dt, seed)
+    # zero commands: random ones drive the open loop past state_bound within a few
+    # thousand steps, and the resets that follow would be measured, not the steps
+    loop.actions = [{a: np.zeros_like(v) for a, v in d.items()} for d in loop.actions]
     loop.run(2)  # warm-up
     peaks: dict[int, int] = {}
     for mult in (1, 10):

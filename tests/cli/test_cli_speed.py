@@ -151,3 +151,13 @@ def test_vmas_ratio_is_the_per_round_median() -> None:
         }
     }
     assert speed.TARGETS["batched_vs_vmas"].value(result) == 2.5
+
+
+def test_memory_check_measures_steps_not_resets() -> None:
+    """Regression: random actions diverged the open loop within the 10 L run and the
+    resets' transient buffers (+149 KiB) were reported as growth with episode length.
+    Both runs now step inside one episode, so what is compared is the steps alone."""
+    mem = speed.measure_memory(steps=200)
+    assert mem["episodes_reset"] == 0
+    assert mem["flat"]
+    assert mem["tracemalloc_growth_kib"] < speed.MEMORY_FLAT_BYTES / 1024
