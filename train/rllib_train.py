@@ -95,6 +95,7 @@ from agents.rllib_policy import (
 )
 from masenv.config import AGENT_KINDS, Scenario
 from masenv.core import BatchedCore
+from masenv.learner_view import LearnerOptions
 from train.config import TrainConfig, config_to_dict
 from train.rllib_config import RllibSettings, settings_from_args
 from train.selection import is_better, write_eval_csv
@@ -250,6 +251,28 @@ def init_all_heads(algo: Algorithm, log_std_init: float, ortho: bool) -> None:
 
 
 # ------------------------------------------------------------------- config
+def raw_env_config(cfg: TrainConfig) -> TrainConfig:
+    """``cfg`` with the raw env view, which is what the RLlib engine trains on.
+
+    The learner-view options (``env.*``: command scale, features, actuator
+    inverse, reward terms) wrap the SB3 VecEnv only. Left unset they resolve to
+    :data:`train.config.LEARNER_PRESET` for scratch kinds, which RLlib would then
+    silently not apply; so an unset view becomes the raw env here (and the saved
+    config says so), and a view set by the user is refused.
+
+    Raises
+    ------
+    ValueError
+        Naming ``TrainConfig.env`` when learner-view options were set.
+    """
+    if cfg.env is not None and not cfg.env.is_identity:
+        raise ValueError(
+            "TrainConfig.env: --engine rllib trains on the raw env; the learner-view "
+            "options (--set env.*) apply to the SB3 engine only"
+        )
+    return dataclasses.replace(cfg, env=LearnerOptions())
+
+
 def check_supported(cfg: TrainConfig, rl: RllibSettings) -> None:
     """Refuse settings the RLlib engine cannot honour (before any work).
 
@@ -537,7 +560,7 @@ def main(
         Paths, wall times and the validation history.
     """
     start = time.perf_counter()
-    cfg = cfg.resolved()
+    cfg = raw_env_config(cfg).resolved()
     check_supported(cfg, rl)
     torch.set_num_threads(cfg.torch_threads)
     scn = training_scenario(cfg)

@@ -266,6 +266,14 @@ def test_unsupported_settings_are_refused_before_any_work(tmp_path: Path) -> Non
         check_supported(base.resolved(), RllibSettings(env="pettingzoo"))
     with pytest.raises(ValueError, match="rllib"):
         main(apply_overrides(base, {"kind": "residual"}), rl)
+    # regression: the SB3 learner-view preset was resolved into RLlib runs and
+    # silently not applied; user-set learner options are refused by name
+    from masenv.learner_view import LearnerOptions
+    from train.rllib_train import raw_env_config
+
+    assert raw_env_config(base).resolved().env == LearnerOptions()
+    with pytest.raises(ValueError, match=r"TrainConfig\.env"):
+        main(apply_overrides(base, {"env.xi_weight": 1.0}), rl)
     assert not (tmp_path / "x").exists()
 
 
