@@ -62,9 +62,9 @@ SCRATCH = ("ppo", "sac", "mappo")
 #: (:class:`masenv.learner_view.LearnerOptions`): commands of +-2 (the
 #: designer's bound on the commands the task needs; see ``command_scale``) and
 #: the local consensus error with the filtered rates of xi, of the own output and
-#: of each received neighbour output. Issue 10's ablation (docs/drafts/rl-
-#: experiments.md) shows the raw env view (+-50 commands, outputs only) does not
-#: learn. Residuals act on the raw env (their base controller's command).
+#: of each received neighbour output. Issue 10's ablation (docs/rl-experiments.md)
+#: shows the raw env view (+-50 commands, outputs only) does not learn. Residuals
+#: act on the raw env (their base controller's command).
 LEARNER_PRESET = LearnerOptions(
     command_scale=2.0, features=("xi", "xi_rate", "y_rate", "nb_rate")
 )

@@ -31,8 +31,9 @@ __all__ = ["CLOSED_LOOP_BATCH", "CONTROLLER", "ClosedLoopRunner"]
 CONTROLLER = "atcbaic"
 #: Batch size of the aggregate case (enough envs to amortise the per-step calls).
 CLOSED_LOOP_BATCH = 16
-#: Targets of issue 3 section 6 (real-time factors).
-RTF_SINGLE_TARGET = 150.0
+#: Real-time-factor targets: one env from issue 7 (ATCBAIC at 500 Hz, 1000x; was
+#: 150x in issue 3), the batch of 16 from issue 3 section 6.
+RTF_SINGLE_TARGET = 1000.0
 RTF_BATCH_TARGET = 250.0
 
 
