@@ -33,6 +33,7 @@ from stable_baselines3.common.policies import ActorCriticPolicy
 from masenv.gym_env import BatchedStepper
 from masenv.leader import reference
 from masenv.obs import Entry, StateLayout
+from masenv.stepper import StepperSignals
 from masenv.types import BoolArray, FloatArray
 
 __all__ = ["CentralCriticPolicy", "CriticStateStepper", "LocalActorExtractor"]
@@ -122,7 +123,7 @@ class CentralCriticPolicy(ActorCriticPolicy):
         return data
 
 
-class CriticStateStepper:
+class CriticStateStepper(StepperSignals):
     """Policy inputs followed by the env copy's global state (privileged block).
 
     Parameters
@@ -153,21 +154,6 @@ class CriticStateStepper:
             Entry("state", self.actor_dim, self.state_layout.size, privileged=True),
         )
 
-    @property
-    def n_agents(self) -> int:
-        """Number of followers N."""
-        return self.stepper.n_agents
-
-    @property
-    def action_dim(self) -> int:
-        """Action length per agent."""
-        return self.stepper.action_dim
-
-    @property
-    def max_steps(self) -> int:
-        """Steps of one episode."""
-        return self.stepper.max_steps
-
     def observation_bounds(self) -> tuple[FloatArray, FloatArray]:
         """Policy-input bounds, then the state box."""
         lo, hi = self.stepper.observation_bounds()
@@ -195,28 +181,3 @@ class CriticStateStepper:
         """Step the wrapped stepper; observations with the state."""
         obs, rew, diverged = self.stepper.step(actions)
         return self._with_state(obs), rew, diverged
-
-    @property
-    def x(self) -> FloatArray:
-        """True plant states (B, N, n)."""
-        return self.stepper.x
-
-    @property
-    def u(self) -> FloatArray:
-        """Commands (B, N)."""
-        return self.stepper.u
-
-    @property
-    def w(self) -> FloatArray:
-        """Actuator outputs (B, N)."""
-        return self.stepper.w
-
-    @property
-    def t(self) -> FloatArray:
-        """Simulated time (B,)."""
-        return self.stepper.t
-
-    @property
-    def diverged(self) -> BoolArray:
-        """Diverged envs (B,)."""
-        return np.asarray(self.stepper.diverged)

@@ -42,6 +42,7 @@ from pettingzoo.utils.wrappers import BaseParallelWrapper
 from masenv.config import AGENT_KINDS, Scenario
 from masenv.gym_env import BatchedStepper
 from masenv.obs import Entry, ObsLayout
+from masenv.stepper import StepperSignals
 from masenv.types import BoolArray, FloatArray
 
 __all__ = [
@@ -380,7 +381,7 @@ class InputBinding:
         return out_lo, out_hi
 
 
-class FeatureStepper:
+class FeatureStepper(StepperSignals):
     """A :class:`~masenv.gym_env.BatchedStepper` whose observations are policy inputs.
 
     Delegates everything to ``stepper`` and maps the observations (and their
@@ -393,21 +394,6 @@ class FeatureStepper:
         self.binding = binding
         self.scenario = stepper.scenario
         self.num_envs = stepper.num_envs
-
-    @property
-    def n_agents(self) -> int:
-        """Number of followers N."""
-        return self.stepper.n_agents
-
-    @property
-    def action_dim(self) -> int:
-        """Action length per agent."""
-        return self.stepper.action_dim
-
-    @property
-    def max_steps(self) -> int:
-        """Steps of one episode."""
-        return self.stepper.max_steps
 
     def observation_bounds(self) -> tuple[FloatArray, FloatArray]:
         """Bounds of the policy input."""
@@ -425,31 +411,6 @@ class FeatureStepper:
         """Step the wrapped stepper; policy inputs instead of observations."""
         obs, rew, diverged = self.stepper.step(actions)
         return self.binding.build(obs), rew, diverged
-
-    @property
-    def x(self) -> FloatArray:
-        """True plant states (B, N, n)."""
-        return self.stepper.x
-
-    @property
-    def u(self) -> FloatArray:
-        """Commands (B, N)."""
-        return self.stepper.u
-
-    @property
-    def w(self) -> FloatArray:
-        """Actuator outputs (B, N)."""
-        return self.stepper.w
-
-    @property
-    def t(self) -> FloatArray:
-        """Simulated time (B,)."""
-        return self.stepper.t
-
-    @property
-    def diverged(self) -> BoolArray:
-        """Diverged envs (B,)."""
-        return self.stepper.diverged
 
 
 class PolicyInputParallelEnv(BaseParallelWrapper):

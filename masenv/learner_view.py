@@ -65,6 +65,7 @@ from masenv.config import AGENT_KINDS, Scenario
 from masenv.gym_env import BatchedStepper
 from masenv.leader import reference
 from masenv.obs import Entry, ObsLayout
+from masenv.stepper import StepperSignals
 from masenv.types import BoolArray, FloatArray
 
 __all__ = [
@@ -369,7 +370,7 @@ def features_step(
 
 
 # ---------------------------------------------------------------- the stepper
-class LearnerStepper:
+class LearnerStepper(StepperSignals):
     """A batched stepper seen through :class:`LearnerOptions`.
 
     Parameters
@@ -460,20 +461,6 @@ class LearnerStepper:
         )
 
     # ------------------------------------------------------------ stepping
-    @property
-    def n_agents(self) -> int:
-        """Number of followers N."""
-        return self.stepper.n_agents
-
-    @property
-    def action_dim(self) -> int:
-        """Command plus message."""
-        return self.stepper.action_dim
-
-    @property
-    def max_steps(self) -> int:
-        """Steps of one episode."""
-        return self.stepper.max_steps
 
     def _features(self, obs: np.ndarray, envs: np.ndarray, advance: bool) -> None:
         features_step(
@@ -534,31 +521,7 @@ class LearnerStepper:
         return out, rew, diverged
 
     # ------------------------------------------------------------ pass-through
-    @property
-    def x(self) -> FloatArray:
-        """True plant states (B, N, n)."""
-        return self.stepper.x
-
-    @property
-    def u(self) -> FloatArray:
-        """Commands (B, N)."""
-        return self.stepper.u
-
-    @property
-    def w(self) -> FloatArray:
-        """Actuator outputs (B, N)."""
-        return self.stepper.w
-
-    @property
-    def t(self) -> FloatArray:
-        """Simulated time (B,)."""
-        return self.stepper.t
-
-    @property
-    def diverged(self) -> BoolArray:
-        """Diverged envs (B,)."""
-        return np.asarray(self.stepper.diverged)
 
     def start_recording(self, n_steps: int) -> Any:
         """Plant-rate recording of the wrapped stepper (evaluation steppers)."""
-        return self.stepper.start_recording(n_steps)  # type: ignore[attr-defined]
+        return self.stepper.start_recording(n_steps)

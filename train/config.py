@@ -94,6 +94,31 @@ def _check(owner: str, name: str, ok: bool, problem: str) -> None:
         raise ValueError(f"{owner}.{name}: {problem}")
 
 
+def _check_network(cfg: Any, owner: str, arch_fields: tuple[str, ...]) -> None:
+    """Layer sizes (stored as tuples), activation and initial log-std of a policy
+    network section; an unset (None) ``vf_arch`` means the actor's."""
+    for name in arch_fields:
+        v = getattr(cfg, name)
+        if v is None and name == "vf_arch":
+            continue
+        arch = tuple(v)
+        object.__setattr__(cfg, name, arch)
+        _check(
+            owner,
+            name,
+            bool(arch) and all(_is_int(h) and h >= 1 for h in arch),
+            f"needs positive layer sizes, got {arch!r}",
+        )
+    _check(
+        owner,
+        "activation",
+        cfg.activation in ("tanh", "relu"),
+        f"tanh or relu, got {cfg.activation!r}",
+    )
+    if cfg.log_std_init is not None:
+        _check(owner, "log_std_init", _is_num(cfg.log_std_init), "must be finite")
+
+
 def _is_int(v: Any) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
@@ -156,26 +181,7 @@ class PPOConfig:
             _check(
                 o, "target_kl", _is_num(self.target_kl) and self.target_kl > 0, "> 0"
             )
-        for name in ("net_arch", "vf_arch"):
-            v = getattr(self, name)
-            if v is None and name == "vf_arch":
-                continue
-            arch = tuple(v)
-            object.__setattr__(self, name, arch)
-            _check(
-                o,
-                name,
-                bool(arch) and all(_is_int(h) and h >= 1 for h in arch),
-                f"needs positive layer sizes, got {arch!r}",
-            )
-        _check(
-            o,
-            "activation",
-            self.activation in ("tanh", "relu"),
-            f"tanh or relu, got {self.activation!r}",
-        )
-        if self.log_std_init is not None:
-            _check(o, "log_std_init", _is_num(self.log_std_init), "must be finite")
+        _check_network(self, o, ("net_arch", "vf_arch"))
         w = self.critic_warmup_rollouts
         if w is not None:
             _check(o, "critic_warmup_rollouts", _is_int(w) and w >= 0, "int >= 0")
@@ -237,22 +243,7 @@ class SACConfig:
             _check(
                 o, name, ok, f"'auto', 'auto_<init>' or a number (string), got {v!r}"
             )
-        arch = tuple(self.net_arch)
-        object.__setattr__(self, "net_arch", arch)
-        _check(
-            o,
-            "net_arch",
-            bool(arch) and all(_is_int(h) and h >= 1 for h in arch),
-            f"needs positive layer sizes, got {arch!r}",
-        )
-        _check(
-            o,
-            "activation",
-            self.activation in ("tanh", "relu"),
-            f"tanh or relu, got {self.activation!r}",
-        )
-        if self.log_std_init is not None:
-            _check(o, "log_std_init", _is_num(self.log_std_init), "must be finite")
+        _check_network(self, o, ("net_arch",))
 
     def sb3_kwargs(self) -> dict[str, Any]:
         """Fields as SB3 takes them (numeric entropy settings as floats)."""
