@@ -116,17 +116,10 @@ METRICS = (
 )
 #: Controllers compared by default (issue 3 section 4).
 DEFAULT_CONTROLLERS = ("atcbaic", "atcbaic-nocomp", "lk", "dsc", "pid")
-#: Rows filled by learned policies (issue 4), loaded from :data:`MODELS_DIR`.
+#: Rows filled by learned policies, loaded from :data:`MODELS_DIR` (the row of a
+#: bundle is its kind, ``ppo-residual-nocomp`` for a residual on the uncompensated
+#: base: :func:`learned_row`).
 LEARNED = ("ppo", "ppo-residual", "ppo-residual-nocomp", "sac", "mappo")
-#: Policy kind a learned row loads (``ppo-residual-nocomp``: a residual bundle whose
-#: base controller runs without backlash inverse, issue 11).
-LEARNED_KIND = {
-    "ppo": "ppo",
-    "ppo-residual": "ppo-residual",
-    "ppo-residual-nocomp": "ppo-residual",
-    "sac": "sac",
-    "mappo": "mappo",
-}
 #: Shipped trained policies: ``models/<scenario>/<kind>/``.
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 #: Golden-metrics file guarded by tests/regression (regenerated only explicitly).
