@@ -15,7 +15,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from controllers.rbf import (
@@ -36,7 +36,10 @@ from controllers.rbf import (
 #: Allowed relative error in units of eps: both formulas round the exponent E
 #: (error ~ eps |E|: ~1e-13 at E ~ -400, 1e-15 near the peak), and k steps from the
 #: start node the chain has multiplied k ratios that carry up to k roundings each
-#: (~k^2 / 2 in all), so the bound is eps (fixed + a |E| + b k^2).
+#: (~k^2 / 2 in all) and exponents summing to E - E* (E* at the start node), so
+#: the bound is eps (fixed + a (|E| + |E - E*|) + b k^2). Regression: a grid axis
+#: with x = 9.05, step 1.63, b = 0.25 (ratio exponents ~ 470) exceeded the bound
+#: without the |E - E*| term.
 EPS = np.finfo(float).eps
 ULPS_PER_EXPONENT, ULPS_FIXED, ULPS_PER_STEP2 = 8.0, 64.0, 2.0
 #: Below this both values are (sub)normal dust: compared absolutely.
@@ -73,8 +76,16 @@ def assert_close(got: np.ndarray, want: np.ndarray, steps: np.ndarray) -> None:
     big = (want > TINY) | (got > TINY)
     w, g = want[big], got[big]
     k = steps[big]
+    # the chain's ratios carry the exponent change from the start node, |E - E*|
+    # (its ratio exponents all have one sign on each side), each rounded to ~eps
+    # relative: far from the inputs' centre that change dwarfs |E| itself
+    start = int(np.argmin(steps))
+    e_start = np.log(want[start]) if want[start] > 0.0 else 0.0
+    e_node = np.log(w)
     tol = EPS * (
-        ULPS_FIXED + ULPS_PER_EXPONENT * np.abs(np.log(w)) + ULPS_PER_STEP2 * k * k
+        ULPS_FIXED
+        + ULPS_PER_EXPONENT * (np.abs(e_node) + np.abs(e_node - e_start))
+        + ULPS_PER_STEP2 * k * k
     )
     rel = np.abs(g - w) / w
     assert np.all(rel <= tol), (rel.max(), g[rel.argmax()], w[rel.argmax()])
@@ -167,6 +178,7 @@ def test_nearest_node_is_clamped_and_rounds_half_up() -> None:
     count=st.integers(1, 9),
     width=st.floats(0.2, 3.0),
 )
+@example(x=9.049404127476024, first=0.0, step=1.6295655168535048, count=7, width=0.25)
 @settings(max_examples=800, deadline=None)
 def test_grid_axis_chain_equals_direct(
     x: float, first: float, step: float, count: int, width: float
@@ -187,6 +199,7 @@ def test_grid_axis_chain_equals_direct(
 
 
 @given(y=wide, v=wide, a=st.floats(0.1, 3.0), eta=st.floats(-2.0, 2.0))
+@example(y=1.3593051537769736, v=0.0, a=1.359375, eta=1.359375)
 @settings(max_examples=300, deadline=None)
 def test_separable_grid_equals_tensor_formula(
     y: float, v: float, a: float, eta: float
@@ -215,9 +228,11 @@ def test_separable_grid_equals_tensor_formula(
     want = 0.5 + theta @ psi
     assert abs(got - want) <= 1e-12 * (1.0 + np.abs(theta) @ psi)
     grid_adapt(row, 0, fy, fv, a, 5, 6, eta, 50.0, 0.05, 2e-3)
-    np.testing.assert_allclose(
-        row[:30], theta + 0.1 * (eta * psi - 0.05 * theta), rtol=1e-13, atol=1e-300
-    )
+    # relative to the terms' sizes: theta and the step can cancel to ~0
+    # (regression: y=1.3593, v=0, a=eta=1.359375 left 1.7e-5 from O(1) terms)
+    want_row = theta + 0.1 * (eta * psi - 0.05 * theta)
+    scale = np.abs(theta) + 0.1 * (np.abs(eta * psi) + 0.05 * np.abs(theta))
+    assert np.all(np.abs(row[:30] - want_row) <= 1e-13 * scale + 1e-300)
 
 
 def test_chain_dot_sums_in_node_order() -> None:
