@@ -1,6 +1,6 @@
 r"""The designer's actuator inverse in front of a batched core (issue 10).
 
-A learner with :attr:`masenv.learner_view.LearnerOptions.actuator_inverse` acts
+A learner with :attr:`masenv.clients.learner_view.LearnerOptions.actuator_inverse` acts
 with the *desired actuator output* :math:`u_{j,d}` instead of the motor command;
 :class:`InverseStepper` turns it into the motor command with the same identified
 compensator the PID baseline and ATCBAIC run (:mod:`controllers.compensator`,
@@ -37,7 +37,7 @@ from controllers.compensator import (
     inverse_reset,
 )
 from controllers.inverse import EPS_INV, EPS_P_FACTOR
-from masenv.types import BoolArray, FloatArray
+from masenv.simulator.types import BoolArray, FloatArray
 
 __all__ = ["InverseStepper", "apply_inverse"]
 
@@ -72,7 +72,7 @@ class InverseStepper:
     a reset restarts the compensator of the reset envs (u(-1) = 0, w_hat = w_hat(0)).
     """
 
-    #: Read by :class:`masenv.learner_view.LearnerStepper`.
+    #: Read by :class:`masenv.clients.learner_view.LearnerStepper`.
     applies_inverse = True
 
     def __init__(self, stepper: Any) -> None:

@@ -4,10 +4,12 @@ A shared actor-critic is trained on observations that carry two parts::
 
     [ policy input (P entries: what the agent measures or receives) | state (S) ]
 
-:class:`CriticStateStepper` appends the global state (:class:`masenv.obs.StateLayout`:
+:class:`CriticStateStepper` appends the global state
+(:class:`masenv.simulator.layout.StateLayout`:
 true plant states, actuator outputs, commands, leader, time) of the agent's env copy
 to every agent's policy input, as a block marked ``privileged``
-(:class:`masenv.obs.Entry`), which :class:`agents.policy_input.PolicyInput` refuses.
+(:class:`masenv.simulator.layout.Entry`), which :class:`agents.policy_input.PolicyInput`
+refuses.
 :class:`CentralCriticPolicy` is an SB3 ``ActorCriticPolicy`` whose latent networks
 (:class:`LocalActorExtractor`) read ``features[..., :P]`` in the actor and the whole
 vector in the critic (the "agent-specific global state" critic of Yu et al. 2022,
@@ -30,11 +32,10 @@ import numpy as np
 import torch
 from stable_baselines3.common.policies import ActorCriticPolicy
 
-from masenv.gym_env import BatchedStepper
-from masenv.leader import reference
-from masenv.obs import Entry, StateLayout
-from masenv.stepper import StepperSignals
-from masenv.types import BoolArray, FloatArray
+from masenv.simulator.layout import Entry, StateLayout
+from masenv.simulator.leader import reference
+from masenv.simulator.stepper import BatchedStepper, StepperSignals
+from masenv.simulator.types import BoolArray, FloatArray
 
 __all__ = ["CentralCriticPolicy", "CriticStateStepper", "LocalActorExtractor"]
 
@@ -135,7 +136,8 @@ class CriticStateStepper(StepperSignals):
     Notes
     -----
     Observations are ``(B, N, P + S)``: entries ``[:P]`` the wrapped stepper's,
-    ``[P:]`` the state of :class:`masenv.obs.StateLayout` (the same row for all N
+    ``[P:]`` the state of :class:`masenv.simulator.layout.StateLayout` (the same row for
+    all N
     agents of a copy), clipped to its box.
     """
 

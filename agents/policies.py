@@ -17,8 +17,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from agents.policy_input import InputBinding
-from masenv.config import Scenario
-from masenv.types import FloatArray
+from masenv.simulator.config import Scenario
+from masenv.simulator.types import FloatArray
 
 __all__ = [
     "BUNDLE_META",

@@ -2,9 +2,11 @@
 
 A shared policy network needs one input size for every agent of every scenario it
 may be run on. The raw observations do not have one: the neighbour slots of
-:class:`masenv.obs.ObsLayout` repeat up to the graph's maximum in-degree, and a
+:class:`masenv.simulator.layout.ObsLayout` repeat up to the graph's maximum in-degree,
+and a
 follower-index one-hot would tie a policy to one agent count. :class:`PolicyInput`
-therefore builds the input from *named* blocks (:class:`masenv.obs.Entry`) of
+therefore builds the input from *named* blocks (:class:`masenv.simulator.layout.Entry`)
+of
 whatever produces the observation (the env's :meth:`ObsLayout.entries`, or a
 stepper that appends extras, :meth:`agents.residual.ResidualCore.entries`):
 
@@ -39,11 +41,10 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
-from masenv.config import AGENT_KINDS, Scenario
-from masenv.gym_env import BatchedStepper
-from masenv.obs import Entry, ObsLayout
-from masenv.stepper import StepperSignals
-from masenv.types import BoolArray, FloatArray
+from masenv.simulator.config import AGENT_KINDS, Scenario
+from masenv.simulator.layout import Entry, ObsLayout
+from masenv.simulator.stepper import BatchedStepper, StepperSignals
+from masenv.simulator.types import BoolArray, FloatArray
 
 __all__ = [
     "DEFAULT_ENV_ENTRIES",
@@ -110,7 +111,8 @@ class PolicyInput:
     max_neighbours : int
         Neighbour slots of every per-neighbour block.
     kinds : tuple of str
-        Agent kinds the policy was trained on (:data:`masenv.config.AGENT_KINDS`).
+        Agent kinds the policy was trained on
+        (:data:`masenv.simulator.config.AGENT_KINDS`).
     """
 
     entries: tuple[str, ...]
@@ -382,7 +384,7 @@ class InputBinding:
 
 
 class FeatureStepper(StepperSignals):
-    """A :class:`~masenv.gym_env.BatchedStepper` whose observations are policy inputs.
+    """A batched stepper whose observations are policy inputs.
 
     Delegates everything to ``stepper`` and maps the observations (and their
     bounds) through ``binding``, so an SB3 ``VecEnv`` over it trains a network of

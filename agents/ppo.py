@@ -20,7 +20,7 @@ validated on load, and
 :func:`rollout_learned` runs it like the benchmark runs scripted controllers
 (:class:`agents.rollout.Rollout`, common random numbers, plant-rate samples).
 
-No training loop lives here (see :mod:`train.train`).
+No training loop lives here (see :mod:`train.learn.sb3`).
 """
 
 from __future__ import annotations
@@ -54,12 +54,12 @@ from agents.policy_input import (
 from agents.residual import HoldCore, ResidualConfig, ResidualCore
 from agents.rollout import BENCH_X0_STD, Rollout
 from masenv import scenarios
-from masenv.config import Scenario
-from masenv.core import BatchedCore
-from masenv.leader import reference
-from masenv.learner_view import LearnerOptions, LearnerStepper
-from masenv.types import FloatArray
-from masenv.vec_env import Sb3VecEnv
+from masenv.clients.learner_view import LearnerOptions, LearnerStepper
+from masenv.clients.sb3_vec_env import Sb3VecEnv
+from masenv.simulator.config import Scenario
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.leader import reference
+from masenv.simulator.types import FloatArray
 
 if TYPE_CHECKING:
     from agents.policies import Policy
@@ -159,7 +159,7 @@ def make_vec_env(
         Neighbour slots of the policy input.
     options : LearnerOptions, optional
         Command scaling, observation features and reward terms of the learner's
-        view (:class:`masenv.learner_view.LearnerStepper`; scratch kinds only).
+        view (:class:`masenv.clients.learner_view.LearnerStepper`; scratch kinds only).
     critic_state : bool
         Append the global state to every observation for a centralised critic
         (:class:`agents.mappo.CriticStateStepper`, kind ``"mappo"``); the policy
@@ -248,7 +248,8 @@ def build_ppo(
     kind : str
         Policy kind; ``"ppo-residual"`` zeroes the mean head.
     ppo : mapping
-        Fields of :class:`train.config.PPOConfig` (resolved: ``log_std_init`` set).
+        Fields of :class:`train.learn.config.PPOConfig` (resolved: ``log_std_init``
+        set).
     seed : int
         ``PPO(seed=...)``: torch, the action space and the env copies.
     tensorboard_log : str, optional
@@ -322,7 +323,7 @@ class LearnedPolicy:
         Residual settings (``"ppo-residual"`` only).
     options : LearnerOptions
         The learner's view of the env it was trained on (command scaling,
-        observation features; :mod:`masenv.learner_view`), rebuilt to act.
+        observation features; :mod:`masenv.clients.learner_view`), rebuilt to act.
     train_config : dict
         The resolved training configuration (JSON data).
     info : dict
@@ -657,7 +658,7 @@ def eval_scenario(
 ) -> Scenario:
     """The benchmark's scenario (``horizon``, per-seed ``x0_std``) at the RL period.
 
-    Like :func:`train.benchmark.bench_scenario` but keeping ``substeps`` (or
+    Like :func:`train.bench.benchmark.bench_scenario` but keeping ``substeps`` (or
     setting it to ``period``) instead of 1: learned policies act at the RL rate,
     the steppers integrate at the plant rate.
     """

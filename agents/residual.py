@@ -1,6 +1,7 @@
 r"""Residual RL: a base controller inside the environment step, a learned correction.
 
-:class:`ResidualCore` is a batched stepper (:class:`masenv.gym_env.BatchedStepper`)
+:class:`ResidualCore` is a batched stepper
+(:class:`masenv.simulator.stepper.BatchedStepper`)
 for residual policy learning [1]_ [2]_: every RL step it runs the base controller
 (the paper's ATCBAIC [3]_, or PID) at its design rate, once per 2 ms plant step, for
 ``period`` plant steps, and adds a residual held over the whole RL period:
@@ -15,7 +16,7 @@ with the saturation applied in normalised units,
 (backlash). Messages of the base controller pass through unchanged. With
 :math:`a_\mathrm{res} \equiv 0` the trajectory is bit-identical to the base
 controller alone (:class:`agents.scripted.ScriptedPolicy` on a
-:class:`~masenv.core.BatchedCore` at one plant step per env step).
+:class:`~masenv.simulator.core.BatchedCore` at one plant step per env step).
 
 :class:`HoldCore` is the same plant-rate loop without a base controller (the
 action is the env's own action, held over the period): it reproduces
@@ -38,7 +39,7 @@ code             meaning                                shape        units
 ===============  =====================================  ===========  ==========
 
 Residual observation (per agent): the environment observation at the end of the
-period (:class:`masenv.obs.ObsLayout`) followed by the extras of
+period (:class:`masenv.simulator.layout.ObsLayout`) followed by the extras of
 :attr:`ResidualConfig.obs_extras`, in :data:`OBS_EXTRAS` order:
 
 ==================  ==========================================================
@@ -91,11 +92,11 @@ from typing import Any
 import numpy as np
 
 import controllers
-from masenv.config import Scenario
-from masenv.core import BatchedCore
-from masenv.leader import reference
-from masenv.obs import Entry, ObsLayout
-from masenv.types import BoolArray, FloatArray
+from masenv.simulator.config import Scenario
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.layout import Entry, ObsLayout
+from masenv.simulator.leader import reference
+from masenv.simulator.types import BoolArray, FloatArray
 
 __all__ = [
     "BASE_CONTROLLERS",
@@ -568,7 +569,7 @@ class HoldCore(_PlantRateStepper):
         seeds: Sequence[int | None] | None = None,
         envs: Sequence[int] | None = None,
     ) -> np.ndarray:
-        """Reset envs (see :meth:`masenv.core.BatchedCore.reset`)."""
+        """Reset envs (see :meth:`masenv.simulator.core.BatchedCore.reset`)."""
         obs = self.core.reset(seeds, envs)
         if envs is None and self.recorder is not None:
             self.recorder.record(self.core)

@@ -53,8 +53,8 @@ from agents.policy_input import (
     check_applicable,
     entries_of,
 )
-from masenv.config import AGENT_KINDS, Scenario
-from masenv.types import FloatArray
+from masenv.simulator.config import AGENT_KINDS, Scenario
+from masenv.simulator.types import FloatArray
 
 __all__ = [
     "BUNDLE_META",

@@ -1,6 +1,7 @@
 """Closed-loop rollouts of scripted policies and the trajectory record they return.
 
-Shared by the benchmark (:mod:`train.benchmark`) and the learned-policy rollouts of
+Shared by the benchmark (:mod:`train.bench.benchmark`) and the learned-policy rollouts
+of
 :mod:`agents.ppo`: both layers import these types from here, so ``agents`` never
 imports ``train``.
 """
@@ -14,9 +15,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from agents.scripted import ScriptedPolicy
-from masenv.config import Scenario
-from masenv.core import BatchedCore
-from masenv.leader import reference
+from masenv.simulator.config import Scenario
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.leader import reference
 
 __all__ = ["BENCH_X0_STD", "Rollout", "rollout"]
 

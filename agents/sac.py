@@ -1,7 +1,8 @@
 """SAC with parameter sharing on the batched VecEnv (one SB3 sub-env per agent).
 
 The off-policy scratch learner: Stable-Baselines3's SAC, unchanged, on the same
-:class:`masenv.vec_env.Sb3VecEnv` as PPO. Every agent of every copy is one SB3
+:class:`masenv.clients.sb3_vec_env.Sb3VecEnv` as PPO. Every agent of every copy is one
+SB3
 sub-env, so one ``env.step`` adds ``B * N`` transitions to the replay buffer and one
 actor and twin critic serve every agent (independent learners with shared
 parameters, "ISAC"). The critics see the actor's inputs only (no privileged state).
@@ -31,7 +32,7 @@ def build_sac(
     seed: int,
     tensorboard_log: str | None = None,
 ) -> SAC:
-    """An SB3 SAC for ``venv`` from the fields of :class:`train.config.SACConfig`.
+    """An SB3 SAC for ``venv`` from the fields of :class:`train.learn.config.SACConfig`.
 
     Parameters
     ----------

@@ -5,7 +5,7 @@
 * the PettingZoo path, dict in / dict out (:meth:`ScriptedPolicy.act_dict`), for a
   plain ``while`` loop over ``env.step(...)``;
 * the batched fast path, arrays in / arrays out (:meth:`ScriptedPolicy.act`), for
-  :class:`masenv.core.BatchedCore` (used by the benchmark).
+  :class:`masenv.simulator.core.BatchedCore` (used by the benchmark).
 
 Both feed the controller the same float32 observations cast to float64, so the two
 paths give identical trajectories for the same seed.
@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from controllers.base import Controller
-from masenv.types import FloatArray
+from masenv.simulator.types import FloatArray
 
 __all__ = ["ScriptedPolicy"]
 

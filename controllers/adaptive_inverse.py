@@ -100,9 +100,9 @@ import numpy as np
 from numba import njit
 
 from controllers.base import check_nonneg, check_positive
-from masenv.actuators import backlash_step
-from masenv.config import ActuatorConfig
-from masenv.types import FloatArray
+from masenv.simulator.actuators import backlash_step
+from masenv.simulator.config import ActuatorConfig
+from masenv.simulator.types import FloatArray
 
 __all__ = [
     "AI_SIZE",

@@ -141,7 +141,7 @@ from controllers.rbf import (
     line_moments,
     spacing,
 )
-from masenv.types import FloatArray, IntArray
+from masenv.simulator.types import FloatArray, IntArray
 
 __all__ = [
     "CONSENSUS_SIGNALS",
@@ -804,7 +804,7 @@ def atcbaic_step(
     Parameters
     ----------
     obs : ndarray, shape (B, N, obs_dim)
-        Observations (layout :class:`masenv.obs.ObsLayout`).
+        Observations (layout :class:`masenv.simulator.layout.ObsLayout`).
     out : ndarray, shape (B, N, 1 + message_dim)
         Actions, overwritten.
     state : ndarray, shape (B, N, S)

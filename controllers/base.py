@@ -1,9 +1,11 @@
 r"""What a controller may know, the controller interface, and packed-state helpers.
 
 A controller is built from a :class:`ControlContext` only: the designer's identified
-knowledge of each follower (:class:`masenv.config.NominalAgent`), the observation
+knowledge of each follower (:class:`masenv.simulator.config.NominalAgent`), the
+observation
 layout, its sampling period and the action scaling. It never receives a
-:class:`masenv.config.Scenario` or an :class:`masenv.config.AgentConfig`, so it
+:class:`masenv.simulator.config.Scenario` or an
+:class:`masenv.simulator.config.AgentConfig`, so it
 cannot read the true plant (delays, gains, backlash, drift). That is what makes the
 comparison between the adaptive controllers, the baselines and learned policies
 fair (style guide rule 32).
@@ -27,9 +29,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-from masenv.config import NominalAgent, Scenario
-from masenv.obs import ObsLayout
-from masenv.types import FloatArray, IntArray
+from masenv.simulator.config import NominalAgent, Scenario
+from masenv.simulator.layout import ObsLayout
+from masenv.simulator.types import FloatArray, IntArray
 
 __all__ = [
     "BlockLayout",
@@ -47,7 +49,7 @@ class ControlContext:
     """Everything a controller may know about the system it controls.
 
     Build it with :meth:`from_scenario`, which copies only the fields below and never
-    the true plant (:class:`masenv.config.AgentConfig`).
+    the true plant (:class:`masenv.simulator.config.AgentConfig`).
 
     Parameters
     ----------
@@ -298,7 +300,7 @@ class PackedController:
         """The compiled per-tick kernel ``kernel(obs, out, state, ticks, par, cfg)``.
 
         Exposed so that a fused simulation loop can call it without Python in
-        between (:meth:`masenv.core.BatchedCore.run_closed_loop`).
+        between (:meth:`masenv.simulator.core.BatchedCore.run_closed_loop`).
         """
         return self._kernel
 

@@ -7,7 +7,8 @@ The second half of (T1.13) in [1]_ (method-spec 3.3-3.4):
     u_j = \operatorname{sat}_{u_{max}}\bigl(\hat{\mathcal{B}}_j^{-1}[u_{j,d}]\bigr),
 
 where :math:`\hat{\mathcal{B}}_j^{-1}` is built from the *identified* actuator of
-:class:`masenv.config.NominalAgent` (never the true one): the discrete backlash
+:class:`masenv.simulator.config.NominalAgent` (never the true one): the discrete
+backlash
 right-inverse with an internal model for ``backlash``, the analytic
 Prandtl-Ishlinskii inverse for ``pi``, the linear-part inverse for ``hysteresis``
 and the identity for ``none`` (or when compensation is switched off, baseline (a)
@@ -55,8 +56,8 @@ from controllers.inverse import (
     model_play_step,
     pi_inverse_params,
 )
-from masenv.config import MAX_PI_OPERATORS, ActuatorConfig
-from masenv.types import FloatArray
+from masenv.simulator.config import MAX_PI_OPERATORS, ActuatorConfig
+from masenv.simulator.types import FloatArray
 
 __all__ = [
     "INV_AI",
@@ -75,7 +76,8 @@ __all__ = [
     "inverse_reset",
 ]
 
-#: Compensator kinds (same order as :data:`masenv.config.ACTUATOR_KINDS`), then the
+# : Compensator kinds (same order as :data:`masenv.simulator.config.ACTUATOR_KINDS`),
+# then the
 #: adaptive backlash inverse (an identified ``backlash`` with online estimation).
 KIND_NONE, KIND_BACKLASH, KIND_PI, KIND_HYSTERESIS, KIND_ADAPTIVE = 0, 1, 2, 3, 4
 _KINDS = {"none": KIND_NONE, "backlash": KIND_BACKLASH, "pi": KIND_PI}
@@ -118,7 +120,7 @@ def inverse_params(
     Parameters
     ----------
     actuator : ActuatorConfig
-        *Identified* actuator of :class:`masenv.config.NominalAgent`.
+        *Identified* actuator of :class:`masenv.simulator.config.NominalAgent`.
     enabled : bool
         False gives the identity inverse :math:`u = \\operatorname{sat}(u_d)`.
     eps_inv : float

@@ -2,7 +2,8 @@ r"""Actuator compensators: map a desired actuator output u_d to a motor command 
 
 Method-spec 3.3. The compensator runs in the controller and only knows *identified*
 (hatted) actuator parameters; composed with the true actuator of
-:mod:`masenv.actuators` it gives :math:`w = (\mathcal{B} \circ \hat{\mathcal{B}}^{-1})
+:mod:`masenv.simulator.actuators` it gives :math:`w = (\mathcal{B} \circ
+\hat{\mathcal{B}}^{-1})
 [u_d] \approx u_d` with a bounded residual.
 
 Symbol table:
@@ -54,8 +55,8 @@ import numpy as np
 import numpy.typing as npt
 from numba import njit
 
-from masenv.actuators import backlash_step, play_step
-from masenv.types import FloatArray
+from masenv.simulator.actuators import backlash_step, play_step
+from masenv.simulator.types import FloatArray
 
 __all__ = [
     "EPS_INV",
@@ -99,7 +100,7 @@ def backlash_inverse_step(
         \end{cases}
 
     then :math:`\hat{w}_k = \hat{\mathcal{B}}(\hat{w}_{k-1}, u_k)` with the
-    backlash update :func:`masenv.actuators.backlash_step` and the identified
+    backlash update :func:`masenv.simulator.actuators.backlash_step` and the identified
     parameters. Implements method-spec 3.3 items 1-2 ([2]_).
 
     With exact parameters and :math:`\hat{w}_0 = w_0`, the true backlash output is
@@ -164,7 +165,7 @@ def backlash_inverse_command(
 def model_backlash_step(
     w_prev: float, u: float, m: float, b_r: float, b_l: float
 ) -> float:
-    """The compensator's backlash model, :func:`masenv.actuators.backlash_step`.
+    """The compensator's backlash model (the plant's ``backlash_step``).
 
     The same update, written here so that numba inlines it into the compensator
     (a call to another compiled function would make the compensator keep two
@@ -182,7 +183,7 @@ def model_backlash_step(
 
 @njit(cache=True, inline="always")
 def model_play_step(z_prev: float, v: float, r: float) -> float:
-    """Inlinable copy of :func:`masenv.actuators.play_step` (see
+    """Inlinable copy of :func:`masenv.simulator.actuators.play_step` (see
     :func:`model_backlash_step`)."""
     return min(max(v - r, z_prev), v + r)
 

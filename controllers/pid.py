@@ -52,8 +52,8 @@ from controllers.compensator import (
     inverse_params,
     inverse_reset,
 )
-from masenv.config import MAX_ORDER
-from masenv.types import FloatArray, IntArray
+from masenv.simulator.config import MAX_ORDER
+from masenv.simulator.types import FloatArray, IntArray
 
 __all__ = ["Pid", "PidParams"]
 

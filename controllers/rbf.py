@@ -73,7 +73,7 @@ import math
 import numpy as np
 from numba import njit
 
-from masenv.types import FloatArray
+from masenv.simulator.types import FloatArray
 
 __all__ = [
     "chain_decay",

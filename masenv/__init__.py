@@ -7,7 +7,7 @@ Quick use::
     env = masenv.parallel_env("default")          # PettingZoo ParallelEnv
     obs, infos = env.reset(seed=0)
 
-See :class:`masenv.env.ConsensusEnv` for the spec sheet.
+See :class:`masenv.clients.pettingzoo_env.ConsensusEnv` for the spec sheet.
 """
 
 from __future__ import annotations
@@ -15,12 +15,12 @@ from __future__ import annotations
 from typing import TYPE_CHECKING, Any
 
 from masenv import scenarios
-from masenv.config import Scenario
-from masenv.env import ConsensusEnv, env, parallel_env
-from masenv.registration import register_envs
+from masenv.clients.pettingzoo_env import ConsensusEnv, env, parallel_env
+from masenv.clients.registration import register_envs
+from masenv.simulator.config import Scenario
 
 if TYPE_CHECKING:
-    from masenv.vec_env import Sb3VecEnv
+    from masenv.clients.sb3_vec_env import Sb3VecEnv
 
 __all__ = [
     "ConsensusEnv",
@@ -41,7 +41,7 @@ def sb3_vec_env(
     seed: int | None = None,
     **overrides: Any,
 ) -> Sb3VecEnv:
-    """Build the parameter-sharing SB3 ``VecEnv`` (:class:`masenv.vec_env.Sb3VecEnv`).
+    """Build the parameter-sharing SB3 ``VecEnv`` (``Sb3VecEnv``).
 
     Stable-Baselines3 (the ``rl`` extra) is imported only when this is called.
 
@@ -61,7 +61,7 @@ def sb3_vec_env(
     Sb3VecEnv
         Works with ``PPO("MlpPolicy", venv, seed=...)``.
     """
-    from masenv.vec_env import make_sb3_vec_env
+    from masenv.clients.sb3_vec_env import make_sb3_vec_env
 
     return make_sb3_vec_env(scenario, num_envs, seed, **overrides)
 

@@ -6,6 +6,6 @@ a module exposing ``env``, ``parallel_env`` and ``raw_env`` use this one.
 
 from __future__ import annotations
 
-from masenv.env import ConsensusEnv, env, parallel_env, raw_env
+from masenv.clients.pettingzoo_env import ConsensusEnv, env, parallel_env, raw_env
 
 __all__ = ["ConsensusEnv", "env", "parallel_env", "raw_env"]

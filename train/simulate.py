@@ -1,9 +1,10 @@
 """Run one episode on the batched core and write the trajectory (npz, CSV, PNG).
 
-:func:`simulate` drives :class:`~masenv.core.BatchedCore` with ``B = 1`` directly
+:func:`simulate` drives :class:`~masenv.simulator.core.BatchedCore` with ``B = 1``
+directly
 (arrays in, arrays out, no per-agent dicts) under a policy and records every env
 step into a :class:`Trajectory`. :func:`save_npz`, :func:`save_csv` and
-:func:`plot_trajectory` write it; ``masenv simulate`` (:mod:`masenv.cli`) is the
+:func:`plot_trajectory` write it; ``masenv simulate`` (:mod:`train.cli`) is the
 command-line front end.
 
 Policies
@@ -40,13 +41,13 @@ import numpy as np
 import numpy.typing as npt
 
 from masenv import scenarios
-from masenv.config import Scenario, apply_overrides, scenario_to_json
-from masenv.core import BatchedCore
-from masenv.leader import reference
-from masenv.metrics import default_window, rms
-from masenv.types import FloatArray
-from masenv.validation import MAX_SEED, OptionError, check_int
-from train.outputs import RunDirectory
+from masenv.simulator.config import Scenario, apply_overrides, scenario_to_json
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.leader import reference
+from masenv.simulator.metrics import default_window, rms
+from masenv.simulator.types import FloatArray
+from masenv.simulator.validation import MAX_SEED, OptionError, check_int
+from train.common.outputs import RunDirectory
 
 __all__ = [
     "BUILTIN_POLICIES",
@@ -305,7 +306,7 @@ class Prepared:
 
 def trajectory_bytes(scn: Scenario, steps: int) -> int:
     """Bytes the arrays of a :class:`Trajectory` of ``steps`` env steps occupy."""
-    from masenv.obs import ObsLayout
+    from masenv.simulator.layout import ObsLayout
 
     n, n_max = scn.size, max(a.order for a in scn.agents)
     dim = 1 + scn.comm.message_dim
@@ -326,7 +327,7 @@ def prepare(
 
     Raises
     ------
-    masenv.validation.OptionError
+    masenv.simulator.validation.OptionError
         Naming the CLI option at fault (``--scenario``, ``--policy``, ``--seed``,
         ``--horizon``, ``--substeps``): an unknown scenario or policy, a seed
         outside ``[0, 2**63 - 1]``, invalid overrides, or a trajectory larger than
@@ -387,7 +388,7 @@ class Trajectory:
         Agent ids ``follower_0 ...``.
     scenario_json : str
         The simulated scenario (after overrides) as
-        :func:`masenv.config.scenario_to_json` text.
+        :func:`masenv.simulator.config.scenario_to_json` text.
     policy : str
         Policy name.
     seed : int
@@ -465,7 +466,8 @@ def simulate(
     ------
     ValueError
         Unknown scenario or policy, invalid overrides or seed (an
-        :class:`~masenv.validation.OptionError`, see :func:`prepare`, raised before
+        :class:`~masenv.simulator.validation.OptionError`, see :func:`prepare`, raised
+        before
         anything is allocated), or a policy that returns NaN/inf or wrongly shaped
         actions.
     """
@@ -557,7 +559,7 @@ def rms_tracking_error(traj: Trajectory, fraction: float = 0.5) -> FloatArray:
     Returns
     -------
     ndarray, shape (N,)
-        :func:`masenv.metrics.rms` of ``y - y_ref`` over the window.
+        :func:`masenv.simulator.metrics.rms` of ``y - y_ref`` over the window.
     """
     return rms(traj.tracking_error, traj.t, default_window(traj.t, fraction))
 
@@ -731,7 +733,7 @@ def write_outputs(
     """Write ``trajectory.<fmt>`` for every format into ``out_dir`` atomically.
 
     The files are written into a staging directory next to ``out_dir`` that
-    replaces it only once every file is complete (:class:`train.outputs.
+    replaces it only once every file is complete (:class:`train.common.outputs.
     RunDirectory`, with a manifest); an interrupted write leaves ``out_dir`` as it
     was. ``out_dir`` must be new, empty, or an earlier run's output.
 

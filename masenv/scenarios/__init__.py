@@ -2,10 +2,11 @@
 
 ``get(name)`` returns a fresh, validated :class:`Scenario` registered under a name;
 ``resolve(name_or_path)`` also accepts a scenario JSON file (as written by
-:func:`masenv.config.scenario_to_json`, or by hand) and is what every command line
+:func:`masenv.simulator.config.scenario_to_json`, or by hand) and is what every command
+line
 entry point uses, so a file works wherever a name does; ``random_scenario`` builds
 a scenario of K followers from the paper's agent types on a random leader-rooted
-graph (:func:`masenv.graph.random_graph`).
+graph (:func:`masenv.simulator.random_graphs.random_graph`).
 """
 
 from __future__ import annotations
@@ -14,9 +15,9 @@ import os
 from collections.abc import Callable
 from pathlib import Path
 
-from masenv.config import Scenario, scenario_from_json
 from masenv.scenarios import backlash, paper, variants
 from masenv.scenarios.variants import random_scenario
+from masenv.simulator.config import Scenario, scenario_from_json
 
 __all__ = ["get", "names", "random_scenario", "register", "resolve"]
 

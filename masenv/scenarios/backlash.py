@@ -2,7 +2,7 @@ r"""Backlash-dominant scenarios: where the actuator, not the consensus chain, de
 
 On the paper scenario the backlash gaps (0.1-0.5 command units) are small against
 the commands the task needs, and the error decomposition
-(:mod:`train.decompose`) attributes about 10 % of ATCBAIC-nocomp's RMS to them and
+(:mod:`train.bench.decompose`) attributes about 10 % of ATCBAIC-nocomp's RMS to them and
 more than half to the consensus-chain estimation error. A learned compensator
 cannot show that it learned backlash there. This family widens the gaps relative
 to the commands (the paper's own reasoning: motor backlash grows with wear,
@@ -53,8 +53,8 @@ import dataclasses
 
 import numpy as np
 
-from masenv.config import ActuatorConfig, NominalAgent, Scenario
 from masenv.scenarios.paper import NOMINAL_GAIN_FACTOR, default
+from masenv.simulator.config import ActuatorConfig, NominalAgent, Scenario
 
 __all__ = [
     "ASYM_LEFT",

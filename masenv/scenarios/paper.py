@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import math
 
-from masenv.config import (
+from masenv.simulator.config import (
     ActuatorConfig,
     AgentConfig,
     CommConfig,

@@ -7,7 +7,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from masenv.config import (
+from masenv.scenarios.paper import default, identified, paper_agents, paper_graph
+from masenv.simulator.config import (
     AGENT_KINDS,
     ActuatorConfig,
     AgentConfig,
@@ -17,8 +18,7 @@ from masenv.config import (
     Sinusoid,
     Term,
 )
-from masenv.graph import random_graph
-from masenv.scenarios.paper import default, identified, paper_agents, paper_graph
+from masenv.simulator.random_graphs import random_graph
 
 __all__ = [
     "MISMATCH_DRIFT",
@@ -261,7 +261,7 @@ def random_scenario(
     ``kinds`` and redraws its delays, backlash gaps, drift and gain scales, initial
     output and disturbance from :data:`LARGE_RANGES`; the designer's knowledge is
     :func:`~masenv.scenarios.paper.identified` as in the paper scenario. The graph
-    is :func:`masenv.graph.random_graph` with the given ``pinned``,
+    is :func:`masenv.simulator.random_graphs.random_graph` with the given ``pinned``,
     ``max_in_degree``, ``cycles`` and ``edge_prob``. The graph is drawn first (its
     arguments are checked before any draw), then the agents, all from ``rng``, so
     one seed gives one scenario.
@@ -273,7 +273,9 @@ def random_scenario(
     rng : numpy.random.Generator or int
         Generator (or seed of ``np.random.default_rng``).
     pinned, max_in_degree, cycles, edge_prob
-        See :func:`masenv.graph.random_graph` (checked before anything is drawn).
+        See :func:`~masenv.simulator.random_graphs.random_graph` (checked before
+        anything is
+        drawn).
     kinds : sequence of str, optional
         Agent types to draw from (subset of ``AGENT_KINDS``).
     name : str, optional

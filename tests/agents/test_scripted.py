@@ -8,7 +8,7 @@ import pytest
 import controllers
 import masenv
 from agents import ScriptedPolicy
-from masenv.core import BatchedCore
+from masenv.simulator.core import BatchedCore
 
 HORIZON = 1.0  # s: 500 controller ticks at the 2 ms design rate
 

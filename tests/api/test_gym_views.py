@@ -10,8 +10,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import masenv
-from masenv.gym_env import CentralizedEnv
-from masenv.infos import END_DIVERGED, END_HORIZON, END_RUNNING
+from masenv.clients.gymnasium_env import CentralizedEnv
+from masenv.clients.infos import END_DIVERGED, END_HORIZON, END_RUNNING
 
 SHORT = 0.4  # s: 20 env steps
 #: Keys of the Gym view's info at the default level, in order.

@@ -19,9 +19,9 @@ from pettingzoo.test import api_test, max_cycles_test, parallel_api_test, state_
 
 import masenv
 from masenv import consensus_v1, scenarios
-from masenv.config import ActuatorConfig, GraphConfig
-from masenv.env import ConsensusEnv
-from masenv.infos import END_DIVERGED, END_HORIZON, END_RUNNING, FULL_KEYS
+from masenv.clients.infos import END_DIVERGED, END_HORIZON, END_RUNNING, FULL_KEYS
+from masenv.clients.pettingzoo_env import ConsensusEnv
+from masenv.simulator.config import ActuatorConfig, GraphConfig
 
 SEED = 1234
 SEED_STEPS = 300
@@ -263,7 +263,9 @@ def test_info_contents_and_state() -> None:
 
 def test_y_ref_past_the_tabulated_episode(monkeypatch) -> None:
     # masenv.env is also the name of the AEC factory: patch the module object
-    monkeypatch.setattr(sys.modules["masenv.env"], "Y_REF_TABLE_MAX", 3)
+    monkeypatch.setattr(
+        sys.modules["masenv.clients.pettingzoo_env"], "Y_REF_TABLE_MAX", 3
+    )
     env = masenv.parallel_env(max_cycles=6)
     env.reset(seed=0)
     for _ in range(6):

@@ -14,8 +14,8 @@ import numpy as np
 import pytest
 
 import masenv
-from masenv.env import ConsensusEnv
-from masenv.infos import END_DIVERGED, END_HORIZON
+from masenv.clients.infos import END_DIVERGED, END_HORIZON
+from masenv.clients.pettingzoo_env import ConsensusEnv
 
 torch = pytest.importorskip("torch")
 sb3 = pytest.importorskip("stable_baselines3")

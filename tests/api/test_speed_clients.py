@@ -1,4 +1,4 @@
-"""``masenv speed`` client cases (train/speed_clients.py): they run the real loops.
+"""``masenv speed`` client cases (train/speed/clients.py): they run the real loops.
 
 Smoke tests of the harness with a few steps each, never timings.
 """
@@ -11,8 +11,8 @@ import warnings
 import numpy as np
 import pytest
 
-from train import speed
-from train import speed_clients as sc
+from train.speed import clients as sc
+from train.speed import command as speed
 
 SETTINGS = speed.BenchSettings(repeats=1, seconds=0.1, batch=4, memory_steps=0)
 

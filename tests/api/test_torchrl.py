@@ -22,9 +22,9 @@ from torchrl.envs.libs.pettingzoo import PettingZooWrapper  # noqa: E402
 from torchrl.envs.utils import check_env_specs  # noqa: E402
 
 import masenv  # noqa: E402
-from masenv.core import BatchedCore  # noqa: E402
-from masenv.infos import END_DIVERGED, END_HORIZON, FULL_KEYS  # noqa: E402
-from masenv.torchrl_env import ConsensusTorchRLEnv, per_env_seeds  # noqa: E402
+from masenv.clients.infos import END_DIVERGED, END_HORIZON, FULL_KEYS  # noqa: E402
+from masenv.clients.torchrl_env import ConsensusTorchRLEnv, per_env_seeds  # noqa: E402
+from masenv.simulator.core import BatchedCore  # noqa: E402
 
 SHORT = 0.4  # s: a 20-step horizon at the default 20 ms env period
 HORIZON_STEPS = 20

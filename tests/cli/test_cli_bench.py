@@ -1,9 +1,11 @@
 """``masenv bench`` output checked against a direct rollout, and the task API.
 
-The reference rollout steps :class:`masenv.core.BatchedCore` with the controller's
+The reference rollout steps :class:`masenv.simulator.core.BatchedCore` with the
+controller's
 ``act`` from Python (not the bench's fused loop) and computes the metrics with
 plain numpy from their definitions (method-spec 5.2) and the leader written out by
-hand, so neither the bench's task code nor :mod:`masenv.metrics` checks itself.
+hand, so neither the bench's task code nor :mod:`masenv.simulator.metrics` checks
+itself.
 """
 
 from __future__ import annotations
@@ -23,11 +25,11 @@ import pytest
 
 import controllers
 from masenv import scenarios
-from masenv.cli import main
-from masenv.config import LeaderConfig, scenario_to_json
-from masenv.core import BatchedCore
-from train import benchmark
-from train.outputs import MANIFEST
+from masenv.simulator.config import LeaderConfig, scenario_to_json
+from masenv.simulator.core import BatchedCore
+from train.bench import benchmark
+from train.cli import main
+from train.common.outputs import MANIFEST
 
 HORIZON = 1.5
 SEEDS = (3, 0)  # deliberately not sorted: the output keeps this order

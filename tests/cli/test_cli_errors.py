@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from masenv.cli import main
-from train import benchmark
 from train import simulate as simulate_mod
+from train.bench import benchmark
+from train.cli import main
 
 MODELS = Path(benchmark.MODELS_DIR)
 
@@ -135,7 +135,7 @@ def test_bench_scenario_file_errors_name_the_field(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     from masenv import scenarios
-    from masenv.config import scenario_to_json
+    from masenv.simulator.config import scenario_to_json
 
     data = json.loads(scenario_to_json(scenarios.get("default")))
     data["agents"][2]["actuator"]["slope"] = "steep"
@@ -183,12 +183,12 @@ def test_simulate_out_pointing_at_a_file(
 def test_speed_json_checked_before_the_run(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import train.speed
+    import train.speed.command
 
     def trip(*args: object, **kwargs: object) -> None:
         raise Tripwire("speed started")
 
-    monkeypatch.setattr(train.speed, "run_speed", trip)
+    monkeypatch.setattr(train.speed.command, "run_speed", trip)
     _fails(["speed", "--json", str(tmp_path)], "--json", tmp_path, capsys)
     afile = tmp_path / "f"
     afile.write_text("x")

@@ -13,9 +13,10 @@ from pathlib import Path
 
 import pytest
 
-from masenv.cli import main
-from train import benchmark, outputs
 from train import simulate as simulate_mod
+from train.bench import benchmark
+from train.cli import main
+from train.common import outputs
 
 ROOT = Path(__file__).resolve().parents[2]
 BENCH = ["bench", "--controllers", "pid", "--seeds", "0", "--horizon", "0.5"]
@@ -74,7 +75,7 @@ def test_sigint_during_a_run_directory_leaves_the_target_untouched(
         f"""
         import sys, time
         sys.path.insert(0, {str(ROOT)!r})
-        from train.outputs import RunDirectory
+        from train.common.outputs import RunDirectory
         with RunDirectory({str(target)!r}, "test") as run:
             (run.path / "results.json").write_text("new")
             print("staged", flush=True)

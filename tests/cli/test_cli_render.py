@@ -1,4 +1,4 @@
-"""``render()`` of the ParallelEnv and AEC env (masenv.render)."""
+"""``render()`` of the ParallelEnv and AEC env (masenv.clients.render)."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 
 import masenv
 from masenv import scenarios
-from masenv.render import close_renderer, render_frame
+from masenv.clients.render import close_renderer, render_frame
 
 matplotlib = pytest.importorskip("matplotlib")
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from masenv import scenarios
-from masenv.cli import main
-from masenv.config import scenario_from_json, scenario_to_json
+from masenv.simulator.config import scenario_from_json, scenario_to_json
+from train.cli import main
 
 
 @pytest.fixture
@@ -51,8 +51,8 @@ def test_random_scenario_round_trips_through_a_file(tmp_path: Path) -> None:
 
 def test_train_accepts_a_scenario_file(tmp_path: Path, custom) -> None:
     pytest.importorskip("stable_baselines3")
-    from train.config import TrainConfig
-    from train.train import training_scenario
+    from train.learn.config import TrainConfig
+    from train.learn.sb3 import training_scenario
 
     path, scn = custom
     cfg = TrainConfig(scenario=str(path), horizon=2.0, out=str(tmp_path / "run"))

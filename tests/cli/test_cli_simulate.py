@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from masenv import scenarios
-from masenv.cli import main
-from masenv.config import apply_overrides, scenario_from_json
-from masenv.core import BatchedCore
-from masenv.leader import reference
+from masenv.simulator.config import apply_overrides, scenario_from_json
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.leader import reference
+from train.cli import main
 from train.simulate import (
     CONTROLLER_SUBSTEPS,
     resolve_scenario,

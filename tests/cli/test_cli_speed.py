@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from masenv.cli import main
-from train import speed
+from train.cli import main
+from train.speed import command as speed
 
 #: pettingzoo.test imports a deprecated module shim on first use
 OLD_API_WARNING = "ignore:The old environment creation API:DeprecationWarning"

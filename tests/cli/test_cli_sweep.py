@@ -14,13 +14,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from masenv.cli import main
 from tests.sweep_helpers import StopAfter
-from train import benchmark
-from train import sweep as sweep_mod
-from train.sweep_engines import LocalEngine, SweepError
-from train.sweep_grid import Axis, SweepConfig, plan_sweep
-from train.sweep_store import ResultStore
+from train.bench import benchmark
+from train.cli import main
+from train.sweep import command as sweep_mod
+from train.sweep.engines import LocalEngine, SweepError
+from train.sweep.grid import Axis, SweepConfig, plan_sweep
+from train.sweep.store import ResultStore
 
 GRID = [
     "--scenarios",
@@ -274,7 +274,7 @@ def test_failed_task_stops_the_sweep_and_keeps_the_finished_ones(
 def test_results_from_other_code_stop_the_sweep(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import train.sweep_engines as engines
+    import train.sweep.engines as engines
 
     _, plan = _plan(tmp_path / "out")
     monkeypatch.setattr(engines, "code_fingerprint", lambda: "0123456789abcdef")
@@ -319,7 +319,7 @@ class _UnreachableRay:
 def test_a_ray_cluster_that_cannot_be_reached_is_a_named_error(
     monkeypatch: pytest.MonkeyPatch, address: str | None, option: str, what: str
 ) -> None:
-    import train.sweep_engines as engines
+    import train.sweep.engines as engines
 
     fake = _UnreachableRay()
     monkeypatch.setattr(engines, "require_ray", lambda: fake)

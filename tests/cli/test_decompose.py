@@ -23,9 +23,9 @@ import controllers
 from agents.rollout import rollout
 from agents.scripted import ScriptedPolicy
 from masenv import scenarios
-from masenv.cli import main
 from masenv.scenarios import backlash
-from train import benchmark, decompose
+from train.bench import benchmark, decompose
+from train.cli import main
 
 FAMILY = (
     "backlash-wide-drift",
@@ -108,7 +108,7 @@ def test_neighbour_oracle_is_exact_on_a_rate_known_case():
         mp.setattr(controllers, "make", spy_make)
         decompose.neighbour_oracle_rollout(scn, [0])
     layout = decompose._with_messages(scn)
-    from masenv.obs import ObsLayout
+    from masenv.simulator.layout import ObsLayout
 
     lay = ObsLayout.for_scenario(layout)
     first = seen[0][0]

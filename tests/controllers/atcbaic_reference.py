@@ -15,8 +15,8 @@ import numpy as np
 
 from controllers.atcbaic import AtcbaicParams
 from controllers.inverse import pi_inverse_params
-from masenv.config import NominalAgent
-from masenv.obs import ObsLayout
+from masenv.simulator.config import NominalAgent
+from masenv.simulator.layout import ObsLayout
 
 
 def gauss(r2: float) -> float:

@@ -10,8 +10,8 @@ import numpy as np
 
 import controllers
 from masenv import scenarios
-from masenv.config import Scenario
-from masenv.core import BatchedCore
+from masenv.simulator.config import Scenario
+from masenv.simulator.core import BatchedCore
 
 
 def design_rate(name: str, horizon: float = 40.0, **comm: Any) -> Scenario:

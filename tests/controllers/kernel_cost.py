@@ -38,14 +38,14 @@ from numba import njit
 
 import controllers
 from masenv import scenarios
-from masenv.core import BatchedCore
+from masenv.simulator.core import BatchedCore
 
 #: Ticks recorded (and replayed, cyclically restarted from the recorded start).
 RECORD_TICKS = 2000
 
 
 # not cached: numba cannot pickle a dispatcher-typed cache key (see
-# masenv.kernels.closed_loop); the compile cancels in the two-run difference
+# masenv.simulator.kernels.closed_loop); the compile cancels in the two-run difference
 @njit(cache=False)
 def replay(
     kernel: Callable[..., None],

@@ -26,7 +26,7 @@ from controllers.compensator import (
     inverse_params,
     inverse_reset,
 )
-from masenv.config import ActuatorConfig, Scenario
+from masenv.simulator.config import ActuatorConfig, Scenario
 
 DT = 0.002
 U_MAX = 1.0

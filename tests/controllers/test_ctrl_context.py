@@ -11,7 +11,7 @@ from ctrl_helpers import design_rate
 
 import controllers
 from controllers import ControlContext
-from masenv.config import AgentConfig, Scenario, Sinusoid
+from masenv.simulator.config import AgentConfig, Scenario, Sinusoid
 
 #: Packages whose objects the walk descends into (compiled kernels are skipped).
 OWN_PACKAGES = {"controllers", "masenv"}

@@ -28,8 +28,8 @@ from controllers.compensator import (
     inverse_params,
     inverse_reset,
 )
-from masenv.actuators import backlash_step
-from masenv.config import ActuatorConfig
+from masenv.simulator.actuators import backlash_step
+from masenv.simulator.config import ActuatorConfig
 
 finite = st.floats(-50, 50, allow_nan=False)
 
@@ -207,7 +207,7 @@ def test_compensator_saturates_and_identity_when_disabled() -> None:
 
 
 def test_pi_compensator_inverts_identified_pi() -> None:
-    from masenv.actuators import pi_step
+    from masenv.simulator.actuators import pi_step
 
     act = ActuatorConfig(kind="pi")
     t = np.arange(0, 10, 2e-3)

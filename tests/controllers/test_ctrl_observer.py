@@ -19,8 +19,8 @@ import numpy as np
 import pytest
 
 from controllers import Atcbaic, AtcbaicParams, ControlContext
-from masenv.config import ActuatorConfig, NominalAgent
-from masenv.obs import ObsLayout
+from masenv.simulator.config import ActuatorConfig, NominalAgent
+from masenv.simulator.layout import ObsLayout
 
 DT = 2e-3
 

@@ -15,8 +15,8 @@ import pytest
 from atcbaic_reference import RefAgent
 
 from controllers import Atcbaic, AtcbaicParams, ControlContext
-from masenv.config import ActuatorConfig, NominalAgent
-from masenv.obs import ObsLayout
+from masenv.simulator.config import ActuatorConfig, NominalAgent
+from masenv.simulator.layout import ObsLayout
 
 DT = 2e-3
 U_MAX = 50.0

@@ -1,8 +1,9 @@
 """Shared builders and an independent reference simulator for the physics tests.
 
 The reference below integrates eq. (1) of Li et al. (2026) straight from the
-:class:`~masenv.config.AgentConfig` term lists, in plain Python/NumPy, without
-touching :mod:`masenv.compile` or :mod:`masenv.kernels`: classic RK4 at ``dt``, the
+:class:`~masenv.simulator.config.AgentConfig` term lists, in plain Python/NumPy, without
+touching :mod:`masenv.simulator.compile` or :mod:`masenv.simulator.kernels`: classic RK4
+at ``dt``, the
 actuator updated once per plant step from the held command. It is the reference for
 delay-free plants (a zero delay means the *current* state: x(t - 0) = x(t) at every
 RK4 stage, style guide rule 37); delayed plants are checked against the
@@ -19,7 +20,8 @@ from typing import Any
 import numpy as np
 
 from masenv import scenarios
-from masenv.config import (
+from masenv.scenarios.paper import identified
+from masenv.simulator.config import (
     ActuatorConfig,
     AgentConfig,
     CommConfig,
@@ -28,8 +30,7 @@ from masenv.config import (
     SimConfig,
     Term,
 )
-from masenv.core import BatchedCore
-from masenv.scenarios.paper import identified
+from masenv.simulator.core import BatchedCore
 
 # ------------------------------------------------------------------- builders
 ELEMENTARY: dict[str, Callable[[float], float]] = {

@@ -1,7 +1,8 @@
 """Independent continuous-time reference for the delayed plant (method of steps).
 
-Written from the :class:`~masenv.config.AgentConfig` term lists through
-``conftest.agent_rhs`` only (never :mod:`masenv.compile` or the kernels): every
+Written from the :class:`~masenv.simulator.config.AgentConfig` term lists through
+``conftest.agent_rhs`` only (never :mod:`masenv.simulator.compile` or the kernels):
+every
 follower of eq. (1) is integrated with :func:`scipy.integrate.solve_ivp` (DOP853,
 rtol 1e-11, atol 1e-13) segment by segment. The segments are
 
@@ -26,7 +27,7 @@ from collections.abc import Sequence
 import numpy as np
 from scipy.integrate import solve_ivp
 
-from masenv.config import AgentConfig
+from masenv.simulator.config import AgentConfig
 from tests.physics.conftest import agent_rhs
 
 RTOL = 1e-13

@@ -5,8 +5,9 @@ per env step. The command u_k = a_k u_max is held over step k; the actuator outp
 is updated once at the start of the step from the held command (method-spec 6) and
 held over it, so the plant update is exact: x_{k+1} = x_k + dt b w_k. The
 references below are plain Python transcriptions of method-spec 3.1-3.2 and of the
-gap schedule documented in :class:`masenv.config.ActuatorConfig`; they never call
-:mod:`masenv.actuators` or the kernels.
+gap schedule documented in :class:`masenv.simulator.config.ActuatorConfig`; they never
+call
+:mod:`masenv.simulator.actuators` or the kernels.
 """
 
 from __future__ import annotations
@@ -17,15 +18,15 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from masenv.config import (
+from masenv.scenarios.paper import identified
+from masenv.simulator.config import (
     ActuatorConfig,
     AgentConfig,
     GraphConfig,
     Scenario,
     SimConfig,
 )
-from masenv.core import BatchedCore
-from masenv.scenarios.paper import identified
+from masenv.simulator.core import BatchedCore
 
 DT = 2e-3
 U_MAX = 10.0

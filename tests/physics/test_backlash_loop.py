@@ -6,7 +6,7 @@ import dataclasses
 
 import numpy as np
 
-from masenv.config import ActuatorConfig
+from masenv.simulator.config import ActuatorConfig
 from tests.physics.conftest import actuator_ref, get, run_core
 
 STEPS = 200  # 4 s at 0.02 s per env step: more than one period of the command
@@ -79,7 +79,7 @@ def _play(z: float, v: float, r: float) -> float:
 def test_pi_actuator_in_the_loop_follows_the_equations() -> None:
     """pi-actuator scenario: w_k = p0 v_k + sum_i p_i F_{r_i}[v]_k, v = u - c, each
     play operator advanced once per plant step from the held command (written here
-    from method-spec 3.2, not from masenv.actuators)."""
+    from method-spec 3.2, not from masenv.simulator.actuators)."""
     scn = get("pi-actuator", substeps=3)
     trace = run_core(scn, _sine_commands(scn))
     u = trace.u[:, 0]

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from masenv.config import NoiseBand, Scenario
-from masenv.core import BatchedCore
+from masenv.simulator.config import NoiseBand, Scenario
+from masenv.simulator.core import BatchedCore
 from tests.physics.conftest import Trace, get, run_core, with_comm, with_sim
 
 SEEDS = [3, 14, 15, 92]

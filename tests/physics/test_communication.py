@@ -10,9 +10,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from masenv.config import Scenario
-from masenv.core import BatchedCore
-from masenv.obs import ObsLayout
+from masenv.simulator.config import Scenario
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.layout import ObsLayout
 from tests.physics.conftest import (
     Trace,
     edge_index,

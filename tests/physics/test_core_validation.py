@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from masenv import scenarios
-from masenv.config import LEADER_KINDS, CommConfig, LeaderConfig, RewardConfig
-from masenv.core import BatchedCore
-from masenv.leader import leader_eval
+from masenv.simulator.config import LEADER_KINDS, CommConfig, LeaderConfig, RewardConfig
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.leader import leader_eval
 from tests.physics.conftest import get, lin, make_agent, make_scenario
 
 
@@ -159,7 +159,8 @@ def test_reset_accepts_numpy_integer_seeds() -> None:
 def _unvalidated(obj, **fields):
     """A copy of a frozen config with fields set *without* validation.
 
-    The config layer now refuses the values below (``masenv.config`` ranges); these
+    The config layer now refuses the values below (``masenv.simulator.config`` ranges);
+    these
     tests keep the kernels' own guarantee (finite rewards and observations) covered
     as a second line of defence.
     """

@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 
 from masenv import scenarios
-from masenv.core import BatchedCore
-from masenv.history import hermite_taps, ring_size, snap_lag, taps
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.history import hermite_taps, ring_size, snap_lag, taps
 from tests.physics.conftest import agent_rhs, fn, lin, make_agent, make_scenario
 from tests.physics.dde_reference import DelayedReference
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from masenv.core import BatchedCore
+from masenv.simulator.core import BatchedCore
 from tests.physics.conftest import fn, lin, make_agent, make_scenario, run_core
 
 STEPS = 40

@@ -1,8 +1,10 @@
 """Physics known answers: delay-free plant, linear agents, RK4 order (style rule 37).
 
-Every reference here is independent of :mod:`masenv.compile` and
-:mod:`masenv.kernels`: the plain-Python RK4 of ``conftest.reference_run`` evaluates
-the :class:`~masenv.config.Term` lists directly (delay-free plants), the delayed
+Every reference here is independent of :mod:`masenv.simulator.compile` and
+:mod:`masenv.simulator.kernels`: the plain-Python RK4 of ``conftest.reference_run``
+evaluates
+the :class:`~masenv.simulator.config.Term` lists directly (delay-free plants), the
+delayed
 plant is checked against the method-of-steps reference of ``dde_reference``, linear
 agents use :func:`scipy.linalg.expm`, and the order study uses
 :func:`scipy.integrate.solve_ivp`.
@@ -18,7 +20,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 
-from masenv.config import ActuatorConfig, Sinusoid, Term
+from masenv.simulator.config import ActuatorConfig, Sinusoid, Term
 from tests.physics.conftest import (
     actuator_ref,
     agent_rhs,

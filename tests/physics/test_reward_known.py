@@ -20,7 +20,8 @@ import numpy as np
 import pytest
 
 import masenv
-from masenv.config import (
+from masenv.scenarios.paper import identified
+from masenv.simulator.config import (
     ActuatorConfig,
     AgentConfig,
     GraphConfig,
@@ -28,8 +29,7 @@ from masenv.config import (
     Scenario,
     SimConfig,
 )
-from masenv.core import BatchedCore
-from masenv.scenarios.paper import identified
+from masenv.simulator.core import BatchedCore
 
 DT = 0.01
 U_MAX = 4.0

@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 
 from masenv import scenarios
-from masenv.core import BatchedCore
+from masenv.simulator.core import BatchedCore
 
 
 def test_parallel_step_equals_serial() -> None:

@@ -8,8 +8,13 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from masenv.actuators import backlash_step, hysteresis_step, pi_step, play_step
-from masenv.types import FloatArray
+from masenv.simulator.actuators import (
+    backlash_step,
+    hysteresis_step,
+    pi_step,
+    play_step,
+)
+from masenv.simulator.types import FloatArray
 
 #: (p0, p, r, c) of a PI operator.
 PIParams = tuple[float, FloatArray, FloatArray, float]

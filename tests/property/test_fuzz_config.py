@@ -24,8 +24,9 @@ from hypothesis import HealthCheck, currently_in_test_context, event, given, set
 from hypothesis import strategies as st
 
 import masenv
-from masenv import config, scenarios
-from masenv.config import (
+from masenv import scenarios
+from masenv.simulator import config
+from masenv.simulator.config import (
     COMM_MODELS,
     LEADER_KINDS,
     CommConfig,

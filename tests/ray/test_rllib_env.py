@@ -13,8 +13,13 @@ from ray.rllib.utils.pre_checks.env import check_multiagent_environments
 
 import masenv
 from masenv import scenarios
-from masenv.core import BatchedCore
-from masenv.rllib_env import REASON_DIVERGED, REASON_HORIZON, RllibBatchedEnv, agent_id
+from masenv.clients.rllib_env import (
+    REASON_DIVERGED,
+    REASON_HORIZON,
+    RllibBatchedEnv,
+    agent_id,
+)
+from masenv.simulator.core import BatchedCore
 
 B = 3
 

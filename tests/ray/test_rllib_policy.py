@@ -23,7 +23,7 @@ from agents.rllib_policy import (
     RllibPolicy,
     normalize,
 )
-from train import benchmark
+from train.bench import benchmark
 
 DIM = 4
 SPACE = gym.spaces.Box(-100.0, 100.0, (DIM,), np.float32)
@@ -131,7 +131,7 @@ def _tiny_bundle(tmp_path: Path) -> Path:
 
     from agents.policy_input import DEFAULT_ENV_ENTRIES, PolicyInput
     from masenv import scenarios
-    from masenv.obs import ObsLayout
+    from masenv.simulator.layout import ObsLayout
 
     scn = scenarios.get("default")
     pin = PolicyInput.for_source(
@@ -172,7 +172,7 @@ def _tiny_bundle(tmp_path: Path) -> Path:
 
 def test_bundle_round_trip_and_per_module_actions(tmp_path: Path) -> None:
     from masenv import scenarios
-    from masenv.core import BatchedCore
+    from masenv.simulator.core import BatchedCore
 
     path = _tiny_bundle(tmp_path)
     pol = load_policy(path)
@@ -246,7 +246,7 @@ def test_bad_statistics_and_missing_modules_are_named(tmp_path: Path) -> None:
 
 def test_a_policy_refuses_agent_types_it_has_no_module_for(tmp_path: Path) -> None:
     from masenv import scenarios
-    from masenv.core import BatchedCore
+    from masenv.simulator.core import BatchedCore
 
     path = _tiny_bundle(tmp_path)
     meta = json.loads((path / "policy.json").read_text())

@@ -23,15 +23,15 @@ import torch
 
 from agents.policies import load_policy
 from agents.rllib_policy import RllibPolicy
-from train import benchmark
-from train.config import TrainConfig, apply_overrides
-from train.rllib_config import (
+from train.bench import benchmark
+from train.learn.config import TrainConfig, apply_overrides
+from train.learn.rllib import check_supported, main
+from train.learn.rllib_config import (
     RllibSettings,
     add_arguments,
     engine_of,
     settings_from_args,
 )
-from train.rllib_train import check_supported, main
 
 #: Two PPO updates of 500 agent steps (2 copies x 5 agents x 50 steps) on 2 s
 #: episodes; validation on one seed over 1 s.
@@ -56,7 +56,7 @@ TINY = {
 @pytest.fixture(scope="module")
 def local_ray():
     """Ray as ``masenv train`` starts it (workers get a fixed PYTHONHASHSEED)."""
-    from train.rllib_train import init_ray
+    from train.learn.rllib import init_ray
 
     started = init_ray(None)
     yield
@@ -80,7 +80,7 @@ def _flags(settings: dict[str, object]) -> list[str]:
 @pytest.fixture(scope="module")
 def tiny_run(local_ray, tmp_path_factory):
     """The tiny run, started from the command line (parser, engine dispatch)."""
-    from masenv.cli import main as masenv_main
+    from train.cli import main as masenv_main
 
     out = tmp_path_factory.mktemp("rllib") / "run"
     rest = {k: v for k, v in TINY.items() if k != "kind"}
@@ -268,8 +268,8 @@ def test_unsupported_settings_are_refused_before_any_work(tmp_path: Path) -> Non
         main(apply_overrides(base, {"kind": "residual"}), rl)
     # regression: the SB3 learner-view preset was resolved into RLlib runs and
     # silently not applied; user-set learner options are refused by name
-    from masenv.learner_view import LearnerOptions
-    from train.rllib_train import raw_env_config
+    from masenv.clients.learner_view import LearnerOptions
+    from train.learn.rllib import raw_env_config
 
     assert raw_env_config(base).resolved().env == LearnerOptions()
     with pytest.raises(ValueError, match=r"TrainConfig\.env"):
@@ -329,7 +329,7 @@ def test_cli_flags_map_to_settings() -> None:
 
 
 def test_speed_harness_measures_both_engines(local_ray) -> None:
-    from train.rllib_speed import RllibCase, Sb3Case, run_rounds, table
+    from train.speed.rllib import RllibCase, Sb3Case, run_rounds, table
 
     cfg = apply_overrides(
         TrainConfig(), {**TINY, "ppo.normalize_reward": False}
@@ -359,7 +359,7 @@ def test_speed_harness_measures_both_engines(local_ray) -> None:
 
 
 def test_policies_start_like_sb3_on_every_runner(local_ray) -> None:
-    from train.rllib_train import (
+    from train.learn.rllib import (
         PI_GAIN,
         build_algo_config,
         init_all_heads,
@@ -390,7 +390,7 @@ def test_policies_start_like_sb3_on_every_runner(local_ray) -> None:
 
 
 def test_model_selection_prefers_finite_results() -> None:
-    from train.selection import is_better
+    from train.learn.selection import is_better
 
     diverged = {"rms_mean": float("nan"), "u_tv_ratio": float("nan")}
     good = {"rms_mean": 2.0, "u_tv_ratio": 1.2}

@@ -27,11 +27,11 @@ import itertools
 import ray
 
 from tests.sweep_helpers import StopAfter
-from train import benchmark
-from train.sweep import run_sweep
-from train.sweep_engines import RayEngine, RayOptions, SweepError
-from train.sweep_grid import Axis, SweepConfig, SweepPlan, plan_sweep
-from train.sweep_store import ResultStore
+from train.bench import benchmark
+from train.sweep.command import run_sweep
+from train.sweep.engines import RayEngine, RayOptions, SweepError
+from train.sweep.grid import Axis, SweepConfig, SweepPlan, plan_sweep
+from train.sweep.store import ResultStore
 
 ROOT = Path(__file__).resolve().parents[2]
 #: Task names of the sweep's Ray tasks start with this.
@@ -282,7 +282,7 @@ def test_cli_interrupted_by_sigint_resumes(cluster: str, tmp_path: Path) -> None
     argv = [
         sys.executable,
         "-m",
-        "masenv.cli",
+        "train.cli",
         "sweep",
         "--address",
         cluster,

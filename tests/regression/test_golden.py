@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from train import benchmark
+from train.bench import benchmark
 
 # Same code on the same kind of machine reproduces the trajectories bit for bit; the
 # tolerance only absorbs libm differences between CPUs (sin/exp last-bit rounding

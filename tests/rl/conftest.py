@@ -37,8 +37,8 @@ def paper_types_scenario(n: int, fan_in: int = 1):
     reward, leader) is ``default``'s. Not a registered scenario: a user's own.
     """
     from masenv import scenarios
-    from masenv.config import GraphConfig, Scenario
     from masenv.scenarios.paper import identified
+    from masenv.simulator.config import GraphConfig, Scenario
 
     base = scenarios.get("default")
     agents = tuple(

@@ -16,10 +16,10 @@ from conftest import short_scenario
 from agents.actuator_inverse import InverseStepper
 from agents.ppo import learner_view
 from controllers.inverse import EPS_INV, backlash_inverse_step
-from masenv.actuators import backlash_step
-from masenv.core import BatchedCore
-from masenv.leader import reference
-from masenv.learner_view import LearnerOptions, LearnerStepper
+from masenv.clients.learner_view import LearnerOptions, LearnerStepper
+from masenv.simulator.actuators import backlash_step
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.leader import reference
 
 
 class _Recorder:

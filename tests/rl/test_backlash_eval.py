@@ -9,7 +9,7 @@ import pytest
 from agents import LearnedPolicy
 from agents.residual import ResidualConfig
 from masenv import scenarios
-from train import backlash_eval, benchmark
+from train.bench import backlash_eval, benchmark
 
 
 def test_learned_row_follows_the_bundles_base_controller():

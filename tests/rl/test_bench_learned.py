@@ -7,7 +7,7 @@ import pytest
 from conftest import paper_types_scenario
 
 from agents import LearnedPolicy, rollout_learned
-from train import benchmark
+from train.bench import benchmark
 
 
 @pytest.mark.parametrize("scenario", ["default", "backlash-mismatch"])

@@ -13,15 +13,15 @@ import numpy as np
 import pytest
 from conftest import short_scenario
 
-from masenv.core import BatchedCore
-from masenv.leader import reference
-from masenv.learner_view import (
+from masenv.clients.learner_view import (
     FEATURES,
     LearnerOptions,
     LearnerStepper,
     command_scales,
 )
-from masenv.obs import ObsLayout
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.layout import ObsLayout
+from masenv.simulator.leader import reference
 
 ALL = LearnerOptions(command_scale=2.0, features=FEATURES, xi_history=3)
 

@@ -21,9 +21,9 @@ from agents.policy_input import DEFAULT_ENV_ENTRIES, PolicyInput
 from agents.ppo import build_ppo, default_entries, entries_of, make_vec_env
 from agents.residual import ResidualConfig, ResidualCore
 from masenv import scenarios
-from masenv.core import BatchedCore
-from masenv.obs import ObsLayout
-from train.config import PPOConfig, TrainConfig
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.layout import ObsLayout
+from train.learn.config import PPOConfig, TrainConfig
 
 
 def _ppo_kwargs(kind: str) -> dict:

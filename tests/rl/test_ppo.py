@@ -12,8 +12,8 @@ from agents import LearnedPolicy, rollout_learned
 from agents.ppo import build_ppo, critic_only, make_vec_env
 from agents.residual import ResidualConfig
 from agents.scripted import ScriptedPolicy
-from train.benchmark import bench_scenario, rollout
-from train.config import PPOConfig, TrainConfig
+from train.bench.benchmark import bench_scenario, rollout
+from train.learn.config import PPOConfig, TrainConfig
 
 
 def ppo_kwargs(kind: str, **changes):

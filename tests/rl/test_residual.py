@@ -9,9 +9,9 @@ from conftest import short_scenario
 import controllers
 from agents.residual import HoldCore, ResidualConfig, ResidualCore
 from agents.scripted import ScriptedPolicy
-from masenv.core import BatchedCore
-from masenv.gym_env import CentralizedEnv
-from masenv.vec_env import Sb3VecEnv
+from masenv.clients.gymnasium_env import CentralizedEnv
+from masenv.clients.sb3_vec_env import Sb3VecEnv
+from masenv.simulator.core import BatchedCore
 
 SEEDS = [0, 3, 11]
 

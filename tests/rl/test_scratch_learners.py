@@ -19,10 +19,10 @@ from agents.mappo import CentralCriticPolicy, CriticStateStepper
 from agents.policy_input import PolicyInput, entries_of
 from agents.ppo import build_ppo, make_vec_env
 from agents.sac import build_sac
-from masenv.core import BatchedCore
-from masenv.learner_view import LearnerOptions
-from masenv.obs import StateLayout
-from train.config import LEARNER_PRESET, PPOConfig, SACConfig, TrainConfig
+from masenv.clients.learner_view import LearnerOptions
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.layout import StateLayout
+from train.learn.config import LEARNER_PRESET, PPOConfig, SACConfig, TrainConfig
 
 OPTS = LEARNER_PRESET
 
@@ -86,7 +86,7 @@ def test_policy_input_refuses_the_privileged_state_block() -> None:
 
 def test_env_observation_has_no_privileged_block() -> None:
     scn = short_scenario("default", 1.0)
-    from masenv.learner_view import LearnerStepper
+    from masenv.clients.learner_view import LearnerStepper
 
     view = LearnerStepper(BatchedCore(scn, 1), OPTS)
     assert not any(e.privileged for e in entries_of(view))

@@ -6,8 +6,8 @@ import numpy as np
 
 from agents.residual import ResidualCore
 from masenv import scenarios
-from masenv.vec_env import Sb3VecEnv
-from train import speed
+from masenv.clients.sb3_vec_env import Sb3VecEnv
+from train.speed import command as speed
 
 
 def test_ppo_cases_are_registered_but_not_default() -> None:

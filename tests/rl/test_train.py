@@ -10,8 +10,8 @@ import pytest
 import torch
 
 from agents import LearnedPolicy
-from masenv.cli import main as cli_main
-from train.config import (
+from train.cli import main as cli_main
+from train.learn.config import (
     PPOConfig,
     TrainConfig,
     apply_overrides,
@@ -19,7 +19,7 @@ from train.config import (
     config_to_dict,
     parse_override,
 )
-from train.train import main
+from train.learn.sb3 import main
 
 #: A tiny run: 1.5 s episodes (residual engaged after 0.5 s), 2 copies, 32-step
 #: rollouts of 10 sub-envs -> 320 timesteps per rollout, 7 rollouts.
@@ -180,7 +180,7 @@ def test_provenance_hashes_every_kernel_module() -> None:
     split kernels (plant, history, observe, ...) left a model's provenance unchanged."""
     from pathlib import Path
 
-    from train.train import provenance
+    from train.learn.sb3 import provenance
 
     root = Path(__file__).resolve().parents[2]
     hashed = set(provenance("test")["sha256"])
@@ -192,8 +192,8 @@ def test_provenance_hashes_every_kernel_module() -> None:
 
 
 def test_runs_refuse_the_benchmark_test_seeds() -> None:
-    from train.benchmark import BenchConfig
-    from train.config import TEST_SEEDS
+    from train.bench.benchmark import BenchConfig
+    from train.learn.config import TEST_SEEDS
 
     assert BenchConfig().seeds == TEST_SEEDS  # the guard follows the bench default
     with pytest.raises(ValueError, match=r"TrainConfig\.eval_seeds: \[3\] are test"):
@@ -204,7 +204,7 @@ def test_runs_refuse_the_benchmark_test_seeds() -> None:
 
 
 def test_learning_curves_use_a_log_scale_for_wide_ranges() -> None:
-    from train.train import LOG_SCALE_RANGE, wide_range
+    from train.learn.sb3 import LOG_SCALE_RANGE, wide_range
 
     # regression: the check read the axis limits, whose margin is below 0 -> never log
     assert wide_range([[3000.0, 900.0], [150.0, 140.0]])
@@ -217,7 +217,7 @@ def test_provenance_is_taken_before_training(tmp_path, monkeypatch) -> None:
     """Regression (issue 11 runs): a merge into the checkout during a long run was
     recorded as the model's commit and source hashes, because provenance was read
     after training. Now the start state is recorded and any change is listed."""
-    import train.train as tt
+    import train.learn.sb3 as tt
 
     real = tt.provenance
     calls = []

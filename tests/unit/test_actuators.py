@@ -11,9 +11,14 @@ from collections.abc import Callable, Iterable
 import numpy as np
 import pytest
 
-from masenv.actuators import backlash_step, hysteresis_step, pi_step, play_step
-from masenv.config import ActuatorConfig
-from masenv.types import FloatArray
+from masenv.simulator.actuators import (
+    backlash_step,
+    hysteresis_step,
+    pi_step,
+    play_step,
+)
+from masenv.simulator.config import ActuatorConfig
+from masenv.simulator.types import FloatArray
 
 CFG = ActuatorConfig()
 PI_P0 = CFG.pi_p0

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from masenv import scenarios
-from masenv.compile import compile_scenario
-from masenv.config import (
+from masenv.simulator.compile import compile_scenario
+from masenv.simulator.config import (
     ActuatorConfig,
     AgentConfig,
     CommConfig,
@@ -25,7 +25,7 @@ from masenv.config import (
     scenario_from_json,
     scenario_to_json,
 )
-from masenv.obs import ObsLayout
+from masenv.simulator.layout import ObsLayout
 
 
 @pytest.mark.parametrize("name", scenarios.names())

@@ -9,9 +9,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from masenv import graph, scenarios
-from masenv.config import GraphConfig
+from masenv import scenarios
 from masenv.scenarios.paper import paper_graph
+from masenv.simulator import graph, random_graphs
+from masenv.simulator.config import GraphConfig
 
 MAX_N = 7
 WEIGHTS = st.floats(min_value=0.1, max_value=5.0, allow_nan=False)
@@ -222,7 +223,7 @@ def test_graph_config_validation(
 # ------------------------------------------------------------- random graphs
 @st.composite
 def graph_args(draw: st.DrawFn) -> dict:
-    """Feasible arguments of :func:`graph.random_graph` (cycles fit the bound)."""
+    """Feasible arguments of :func:`random_graph` (cycles fit the bound)."""
     n = draw(st.integers(1, 12))
     pinned = draw(st.integers(1, n))
     lo = 1 if pinned < n else 0
@@ -242,7 +243,7 @@ def graph_args(draw: st.DrawFn) -> dict:
 def _build(args: dict) -> GraphConfig:
     kw = dict(args)
     rng = np.random.default_rng(kw.pop("seed"))
-    return graph.random_graph(kw.pop("n_followers"), rng, **kw)
+    return random_graphs.random_graph(kw.pop("n_followers"), rng, **kw)
 
 
 @settings(max_examples=150, derandomize=True)
@@ -271,7 +272,7 @@ def test_random_graph_properties(args: dict) -> None:
 
 def test_random_graph_differs_across_seeds_and_builds_a_scenario() -> None:
     graphs = {
-        graph.random_graph(10, np.random.default_rng(s), pinned=2, cycles=1)
+        random_graphs.random_graph(10, np.random.default_rng(s), pinned=2, cycles=1)
         for s in range(8)
     }
     assert len(graphs) == 8
@@ -309,7 +310,7 @@ def test_random_graph_checks_bounds_before_building(
     rng = kw.pop("rng")
     state = rng.bit_generator.state if isinstance(rng, np.random.Generator) else None
     with pytest.raises(exc, match=pattern):
-        graph.random_graph(kw.pop("n_followers"), rng, **kw)
+        random_graphs.random_graph(kw.pop("n_followers"), rng, **kw)
     if state is not None:
         assert rng.bit_generator.state == state  # nothing drawn
 
@@ -330,7 +331,7 @@ def test_random_graph_gives_up_on_cycles_that_never_fit() -> None:
     # 3 followers, 2 pinned, in-degree <= 1: the one tree edge leaves room for exactly
     # one cycle (into its pinned parent) in every forest
     rng = np.random.default_rng(0)
-    g = graph.random_graph(3, rng, pinned=2, max_in_degree=1, cycles=1)
+    g = random_graphs.random_graph(3, rng, pinned=2, max_in_degree=1, cycles=1)
     assert graph.has_cycle(g.adjacency)
     with pytest.raises(ValueError, match=r"random_graph\.cycles: 2 .* did not fit"):
-        graph.random_graph(3, rng, pinned=2, max_in_degree=1, cycles=2)
+        random_graphs.random_graph(3, rng, pinned=2, max_in_degree=1, cycles=2)

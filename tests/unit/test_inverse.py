@@ -34,9 +34,9 @@ from controllers.inverse import (
     pi_inverse_params,
     pi_inverse_step,
 )
-from masenv.actuators import backlash_step, hysteresis_step, pi_step
-from masenv.config import ActuatorConfig
-from masenv.types import FloatArray
+from masenv.simulator.actuators import backlash_step, hysteresis_step, pi_step
+from masenv.simulator.config import ActuatorConfig
+from masenv.simulator.types import FloatArray
 
 CFG = ActuatorConfig()
 PI_P0 = CFG.pi_p0

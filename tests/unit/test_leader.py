@@ -8,9 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from masenv import leader
-from masenv.config import LEADER_KINDS, LeaderConfig
-from masenv.leader import leader_eval, leader_params, reference, reference_freqs
+from masenv.simulator import leader
+from masenv.simulator.config import LEADER_KINDS, LeaderConfig
+from masenv.simulator.leader import (
+    leader_eval,
+    leader_params,
+    reference,
+    reference_freqs,
+)
 
 T0 = 1.5
 RISE = 2.0

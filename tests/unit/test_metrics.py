@@ -1,4 +1,4 @@
-"""Known-answer tests of :mod:`masenv.metrics`."""
+"""Known-answer tests of :mod:`masenv.simulator.metrics`."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ import scipy.integrate
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from masenv import metrics
-from masenv.types import FloatArray
+from masenv.simulator import metrics
+from masenv.simulator.types import FloatArray
 
 OMEGA = math.pi  # rad/s, period 2 s
 PERIOD = 2.0 * math.pi / OMEGA

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 
-from train.selection import is_better, write_eval_csv
+from train.learn.selection import is_better, write_eval_csv
 
 
 def _res(rms: float, tv_ratio: float = 1.0) -> dict[str, float]:

@@ -10,10 +10,10 @@ import shlex
 import numpy as np
 import pytest
 
-from masenv.cli import build_parser
-from train import benchmark
-from train.benchmark import BenchError
-from train.sweep_grid import (
+from train.bench import benchmark
+from train.bench.benchmark import BenchError
+from train.cli import build_parser
+from train.sweep.grid import (
     MAX_AXIS_VALUES,
     MAX_POINTS,
     Axis,

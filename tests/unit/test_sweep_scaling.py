@@ -1,4 +1,4 @@
-"""The scaling harness's summaries (``train/sweep_scaling.py``) on known runs.
+"""The scaling harness's summaries (``train/sweep/scaling.py``) on known runs.
 
 The measurements themselves need a Ray cluster and minutes of CPU; what is
 checked here is the arithmetic that turns runs into the published figures.
@@ -10,7 +10,7 @@ from typing import Any
 
 import pytest
 
-from train.sweep_scaling import summarize_workers, task_size_markdown
+from train.sweep.scaling import summarize_workers, task_size_markdown
 
 
 def _run(workers: int, makespan: float, cpu: float, wall: float) -> dict[str, Any]:

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from train import benchmark
-from train.benchmark import BenchConfig, TaskResult
-from train.sweep_engines import execute, execution_stats
-from train.sweep_store import (
+from train.bench import benchmark
+from train.bench.benchmark import BenchConfig, TaskResult
+from train.sweep.engines import execute, execution_stats
+from train.sweep.store import (
     MARKER,
     ResultStore,
     TaskStats,

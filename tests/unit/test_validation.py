@@ -1,11 +1,11 @@
-"""The shared input checks of :mod:`masenv.validation`."""
+"""The shared input checks of :mod:`masenv.simulator.validation`."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from masenv import validation as V
+from masenv.simulator import validation as V
 
 
 @pytest.mark.parametrize(

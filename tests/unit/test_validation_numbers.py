@@ -1,4 +1,4 @@
-"""Numbers, flags and option errors of :mod:`masenv.validation` (config fields)."""
+"""Numbers, flags and option errors of the config-field validation."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from masenv import validation as V
+from masenv.simulator import validation as V
 
 
 @pytest.mark.parametrize(

@@ -1,4 +1,4 @@
-"""masenv.vecmath against the C library, over wide ranges and with hypothesis."""
+"""The kernels' vecmath against the C library, over wide ranges and with hypothesis."""
 
 from __future__ import annotations
 
@@ -10,7 +10,15 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from numba import njit
 
-from masenv.vecmath import TRIG_LIMIT, cos_row, cos_v, expm1_v, sin_row, sin_v, tanh_v
+from masenv.simulator.vecmath import (
+    TRIG_LIMIT,
+    cos_row,
+    cos_v,
+    expm1_v,
+    sin_row,
+    sin_v,
+    tanh_v,
+)
 
 FUNCS = {0: ("sin", math.sin), 1: ("cos", math.cos), 2: ("tanh", math.tanh)}
 

@@ -1,0 +1,1 @@
+"""``masenv bench``: the table, its error decomposition and the backlash evaluation."""

@@ -1,0 +1,1 @@
+"""What every command shares: ``--set`` overrides, provenance and atomic outputs."""

@@ -1,0 +1,1 @@
+"""``masenv train``: learners on the batched core (SB3 and RLlib engines, helpers)."""

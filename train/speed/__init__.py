@@ -1,0 +1,1 @@
+"""``masenv speed``: throughput and memory next to peer simulators and trainers."""
