@@ -364,5 +364,21 @@ def _run_train(args: argparse.Namespace) -> int:
     return cli(args)
 
 
+# -------------------------------------------------------------------------- report
+@register_command
+def _add_report(sub: SubParsers) -> None:
+    from train.report.command import add_arguments, cli
+
+    p = sub.add_parser(
+        "report",
+        help="re-make (or --check) every generated README table from its command",
+        description="Run the command of every generated table (bench, speed), store "
+        "its output under docs/results/NAME/ and rewrite the marked blocks of "
+        "README.md and docs/*.md; --check compares without running.",
+    )
+    add_arguments(p)
+    p.set_defaults(handler=cli)
+
+
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

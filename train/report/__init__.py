@@ -1,0 +1,1 @@
+"""``masenv report``: every generated README table, re-made by one command, checked."""

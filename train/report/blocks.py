@@ -1,0 +1,76 @@
+"""The report's blocks: which command makes each README table, and where it lives.
+
+A block is one table (and its figures) in the README or a ``docs/`` page. Its text
+sits between two markers, ``<!-- report:NAME -->`` and ``<!-- /report:NAME -->``,
+and is the file :attr:`ReportBlock.show` of the output directory
+``docs/results/NAME/`` that the block's command wrote. ``masenv report`` runs the
+commands and rewrites the marked text; ``masenv report --check`` only compares the
+marked text with the stored outputs, so a number in the README that no command
+printed is found by the test suite.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["BLOCKS", "RESULTS_DIR", "ReportBlock", "block_names"]
+
+#: Where the blocks' command outputs are stored, relative to the repository root.
+RESULTS_DIR = Path("docs") / "results"
+
+
+@dataclass(frozen=True)
+class ReportBlock:
+    """One generated table.
+
+    Parameters
+    ----------
+    name : str
+        Marker name and folder under :data:`RESULTS_DIR`.
+    argv : tuple of str
+        The ``masenv`` command that makes it, without ``--out``.
+    show : str
+        File of the output directory that the marked text holds.
+    """
+
+    name: str
+    argv: tuple[str, ...]
+    show: str = "results.md"
+
+    def __post_init__(self) -> None:
+        if not self.name or not all(c.isalnum() or c in "-_" for c in self.name):
+            raise ValueError(
+                f"ReportBlock.name: letters, digits, - and _ only: {self.name!r}"
+            )
+        if not self.argv or self.argv[0] not in ("bench", "speed", "simulate"):
+            raise ValueError(
+                f"ReportBlock.argv: a bench/speed/simulate command: {self.argv}"
+            )
+        if "--out" in self.argv:
+            raise ValueError("ReportBlock.argv: --out is set by the report")
+
+    def out_dir(self, root: Path) -> Path:
+        """The block's output directory under ``root``."""
+        return root / RESULTS_DIR / self.name
+
+    def command(self) -> str:
+        """The command line as a user types it."""
+        return " ".join(("masenv", *self.argv, "--out", str(RESULTS_DIR / self.name)))
+
+
+_DEFAULT_ROWS = (
+    "atcbaic,atcbaic-nocomp,atcbaic-adaptive-inverse,lk,dsc,pid,ppo,ppo-residual"
+)
+
+#: Every generated table, in the order ``masenv report`` makes them.
+BLOCKS: tuple[ReportBlock, ...] = (
+    ReportBlock(
+        "bench-default", ("bench", "--controllers", _DEFAULT_ROWS, "--decompose")
+    ),
+)
+
+
+def block_names() -> tuple[str, ...]:
+    """Names of :data:`BLOCKS`."""
+    return tuple(b.name for b in BLOCKS)
