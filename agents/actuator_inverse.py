@@ -1,10 +1,10 @@
-r"""The designer's actuator inverse in front of a batched core (issue 10).
+r"""The designer's actuator inverse in front of a batched core.
 
 A learner with :attr:`masenv.clients.learner_view.LearnerOptions.actuator_inverse` acts
 with the *desired actuator output* :math:`u_{j,d}` instead of the motor command;
 :class:`InverseStepper` turns it into the motor command with the same identified
 compensator the PID baseline and ATCBAIC run (:mod:`controllers.compensator`,
-method-spec 3.3), built from ``Scenario.nominal[j].actuator`` (what a designer
+docs/model.md §8.9), built from ``Scenario.nominal[j].actuator`` (what a designer
 identified, never the true actuator). The policy still learns the whole feedback
 law; the inverse is nominal actuator knowledge every scripted row of the bench
 already has, so the comparison stays fair.

@@ -165,8 +165,8 @@ class ResidualConfig:
         Residual authority :math:`\beta_j` in command units (the units of the
         backlash gaps), one value for all agents or one per agent; ``None``
         derives it from the *identified* gaps (``beta_gap_factor``). Default 5.0
-        (10 % of ``u_max``), from measurements on ``backlash-mismatch`` (issue 4
-        notes): ATCBAIC's error there is a phase lag at the leader frequency
+        (10 % of ``u_max``), from measurements on ``backlash-mismatch``
+        (training notes): ATCBAIC's error there is a phase lag at the leader frequency
         (96-99 % of it is the 0.5 rad/s component; the backlash harmonics are
         1.5-3 mm), the loop rejects an additive input at that frequency by ~90 %,
         and the open-loop feed-forward that removes 85 % of the error needs
@@ -204,7 +204,7 @@ class ResidualConfig:
     direction_deadband : float
         A base-command change smaller than this (command units) does not flip the
         latched direction. Default 1e-4: the dead-band of the discrete backlash
-        inverse (``controllers.inverse.EPS_INV``, method-spec 3.3 item 1).
+        inverse (``controllers.inverse.EPS_INV``, docs/model.md §8.9.1).
     error_scale : float
         Scale of the error features and of the tracking reward (output units).
         Default 0.01 (1 cm): the order of ATCBAIC's steady-state RMS error on the
@@ -213,7 +213,7 @@ class ResidualConfig:
         ``lambda_u u^2`` would dominate instead.
     hold : str
         How the residual is applied over the RL period: ``"zoh"`` (default, held
-        constant, the issue's definition) or ``"ramp"`` (linear from the previous
+        constant, the residual's definition) or ``"ramp"`` (linear from the previous
         residual to the new one over the period, reaching it at the last plant
         step: a causal first-order-hold that removes the 20 ms steps the base
         controller would otherwise react to).
@@ -245,7 +245,7 @@ class ResidualConfig:
         Penalty weight on :math:`(a_\mathrm{res} - a_\mathrm{prev})^2` per RL
         step. Default 1.0: a full-scale jump costs as much as a 1 cm tracking
         error for one period, which keeps the total variation of u close to the
-        base controller's (issue 4 bounds its increase by 50 %).
+        base controller's (the residual may raise it by at most 50 %).
     lambda_tv : float
         Penalty weight per unit of total variation of the applied command over the
         period (command units), the benchmark's ``u_tv`` metric. Default 15: the

@@ -22,7 +22,7 @@ from masenv.simulator.leader import reference
 __all__ = ["BENCH_X0_STD", "Rollout", "rollout"]
 
 #: Initial-state jitter (std, state units) the benchmark adds per seed so that seeds
-#: differ; the scenario itself starts from the method-spec table values.
+#: differ; the scenario itself starts from the table values of docs/model.md §10.1.
 BENCH_X0_STD = 0.05
 
 

@@ -5,18 +5,18 @@
 the controller's parameter dataclass (unknown names raise ``TypeError``).
 
 ============================  ================================================
-name                          controller (method-spec section)
+name                          controller (docs/model.md section)
 ============================  ================================================
-``atcbaic``                   the paper's scheme, 4.2-4.6
-``atcbaic-nocomp``            (a) identity inverse, u = sat(u_d), 5.1 a
+``atcbaic``                   the paper's scheme, §8
+``atcbaic-nocomp``            (a) identity inverse, u = sat(u_d), §9.1
 ``lk``                        (b) LK-style: current-state regressors + capped
-                              kappa damping
-``dsc``                       (c) dynamic surface control: q = 0, eta = nu, 5.1 c
+                              kappa damping, §9.2
+``dsc``                       (c) dynamic surface control: q = 0, eta = nu, §9.3
 ``pid``                       (d) linear consensus PID with the approximate
-                              inverse, 5.1 d
+                              inverse, §9.4
 ``atcbaic-adaptive-inverse``  the paper's scheme with the adaptive backlash
                               inverse (Tao-Kokotovic, online estimates)
-                              instead of the fixed identified one
+                              instead of the fixed identified one, §8.9.5
                               (:mod:`controllers.adaptive_inverse`)
 ============================  ================================================
 """

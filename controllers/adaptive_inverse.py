@@ -7,7 +7,7 @@ designer knows. Written for the ATCBAIC backstepping loop, where the actuator
 output w is *not* measured, so the update is driven by the last compensated error
 :math:`\eta_{j,n}`, the way (T1.16) drives :math:`\hat q_j`.
 
-Backlash (method-spec 3.1) with slope m and crossings :math:`B_r \ge 0 \ge B_l`
+Backlash (docs/model.md §3.1) with slope m and crossings :math:`B_r \ge 0 \ge B_l`
 is linear in the parameter vector [1]_ [2]_
 
 .. math::
@@ -16,7 +16,7 @@ is linear in the parameter vector [1]_ [2]_
     w = \theta_1 u - \theta_2 \ \text{(right line)}, \qquad
     w = \theta_1 u - \theta_3 \ \text{(left line)}.
 
-**Inverse** (the discrete right-inverse of method-spec 3.3 with estimates
+**Inverse** (the discrete right-inverse of docs/model.md §8.9 with estimates
 :math:`\hat\theta`): with the internal model output :math:`\hat w` and the
 dead-band :math:`\varepsilon`,
 

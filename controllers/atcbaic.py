@@ -1,17 +1,17 @@
 r"""ATCBAIC: observer-based adaptive consensus control with backlash compensation.
 
 The controller of Li et al. [1]_, Fig. 1(a), equations (T1.1)-(T1.17), as restated
-and corrected in method-spec 4.2 (consistency corrections: (T1.5) is the filter
+and corrected in docs/model.md §8.11 (consistency corrections: (T1.5) is the filter
 :math:`\iota \dot\varsigma + \varsigma = \alpha`; ":math:`\mathcal{B}_j \hat y_r`" in
 (T1.6) is :math:`\mathcal{B}_j \dot y_r`; :math:`c_{j,1}\nu_{j,1}` sits inside the
 :math:`1/\mathcal{H}_j` bracket; the :math:`q_{j,1}` entering (T1.12)/(T1.17) is
 :math:`Q_{j,1} = \mathcal{H}_j q_{j,1}`; (T1.16) leaks to the nominal :math:`q_0`
-and is projected), with the NN state observer of method-spec 4.3, the RBF
+and is projected), with the NN state observer of docs/model.md §8.6, the RBF
 regressors of 4.4 and the approximate inverse compensators of 3.3. One numba kernel
 call per tick computes every agent of every environment; state arrays carry
 leading (B, N) axes. Orders 1..4 are padded to the largest order with masks.
 
-The baselines of method-spec 5.1 (a)-(c) are flags of the same kernel
+The baselines of docs/model.md §9.1-§9.3 are flags of the same kernel
 (:class:`AtcbaicParams`): ``backlash_compensation=False`` (identity inverse),
 ``lk_damping=True`` with ``regressor_lags=()`` (LK-style), ``compensation=False``
 (DSC: :math:`q \equiv 0`, :math:`\eta \equiv \nu`).
@@ -22,7 +22,7 @@ Symbol table (index i is 1-based in the paper and stored at position ``i - 1``;
 ===============  ===========================  =============  =====================
 code             paper symbol                 shape          equation
 ===============  ===========================  =============  =====================
-``x_hat``        \hat x_{j,i}                 (B, N, n)      observer, spec 4.3
+``x_hat``        \hat x_{j,i}                 (B, N, n)      observer, §8.6
 ``y_tilde``      \tilde y_j = y_j - \hat y_j  (B, N)         (T1.6), (T1.10)
 ``nu``           \nu_{j,i}                    (B, N, n)      (T1.1), (T1.2)
 ``eta``          \eta_{j,i}                   (B, N, n)      (T1.3), (T1.4)
@@ -30,20 +30,20 @@ code             paper symbol                 shape          equation
 ``alpha``        \alpha_{j,i}; last = u_rho   (B, N, n)      (T1.6), (T1.10)
 ``u_rho``        u_{j,\varrho}                (B, N)         (T1.14)
 ``u_d``          u_{j,d} = \hat q_j u_rho     (B, N)         (T1.13)
-``u``            u_j = sat(B^-1[u_d])         (B, N)         (T1.13), spec 3.3
+``u``            u_j = sat(B^-1[u_d])         (B, N)         (T1.13), §8.9
 ``q``            q_{j,i}                      (B, N, n)      (T1.9), (T1.12), (T1.17)
 ``q_hat``        \hat q_j                     (B, N)         (T1.16)
-``q0``           q_{j,0} = 1 / \hat b_j       (N,)           spec 3.4
+``q0``           q_{j,0} = 1 / \hat b_j       (N,)           §8.10
 ``theta_hat``    \hat\vartheta_{j,i}          (B, N, n, M')  (T1.7), (T1.11), (T1.15)
 ``theta_L``      \hat\vartheta_{j,L}          (B, N, D, G)   (T1.8)
-``psi``          \psi_{j,i}                   (B, N, n, M')  spec 4.4
-``psi_L``        \psi_{j,L} = (a f^y) f^v     (B, N, D, G)   spec 4.4, not stored
+``psi``          \psi_{j,i}                   (B, N, n, M')  §8.7
+``psi_L``        \psi_{j,L} = (a f^y) f^v     (B, N, D, G)   §8.8, not stored
 ``nn``           \hat\vartheta^T \psi         (B, N, n)      (T1.6), (T1.10)
-``F_L``          -sum_k a_jk \dot{\hat y}_k   (B, N)         (T1.6), spec 4.4
+``F_L``          -sum_k a_jk \dot{\hat y}_k   (B, N)         (T1.6), §8.8
 ``H``            \mathcal{H}_j                (B, N)         sum_k a_jk + B_j
 ``B_pin``        \mathcal{B}_j                (B, N)         (T1.1), from obs
 ``c``            c_{j,i}                      (N, n)         (T1.6)-(T1.17)
-``k``            k_{j,i}                      (N, n)         observer gains, 4.3
+``k``            k_{j,i}                      (N, n)         observer gains, §8.6
 ``iota``         \iota_{j,i}                  (N, n)         (T1.5)
 ``lr``           \tau_{j,i} (adaptation)      (N, n)         (T1.7), (T1.11), (T1.15)
 ``sigma``        \gamma_{j,i} (sigma-mod.)    (N, n)         (T1.7), (T1.11), (T1.15)
@@ -51,7 +51,7 @@ code             paper symbol                 shape          equation
 ``sigma_L``      \gamma_{j,L}                 scalar         (T1.8)
 ``lr_rho``       \tau_{j,\varrho}             scalar         (T1.16)
 ``sigma_rho``    \gamma_{j,\varrho}           scalar         (T1.16)
-``kappa``        \kappa_{j,i}(\hat x)         scalar         LK damping, spec 5.1 b
+``kappa``        \kappa_{j,i}(\hat x)         scalar         LK damping, §9.2
 ===============  ===========================  =============  =====================
 
 M' = M x (number of design lags, at least 1) own-network nodes per step; D = number
@@ -60,19 +60,19 @@ of neighbour slots, G = grid nodes per neighbour. The paper's adaptation rates
 
 Notes
 -----
-Decisions where the paper and the method-spec are silent ([R]):
+Decisions where the paper and its reconstruction (docs/model.md) are silent:
 
-* **Digital implementation** (spec 4.6): forward Euler at ``ctx.dt``; every rate is
+* **Digital implementation** (§8.12): forward Euler at ``ctx.dt``; every rate is
   evaluated with the values of the current tick, then all states are advanced.
   The controller refuses periods slower than :math:`\iota/5` or with
-  :math:`dt\,\omega_o > 0.05` (spec 6): run it with ``sim.substeps = 1``.
+  :math:`dt\,\omega_o > 0.05` (§8.12): run it with ``sim.substeps = 1``.
 * **Neighbour outputs in (T1.1)**: the paper's :math:`\hat y_k` needs
   communication; with a message channel the neighbours send
   :math:`(\hat y_k, \dot{\hat y}_k)/` ``message_scale`` and (T1.1) uses
   :math:`\hat y_k`; without one the received :math:`y_k` replaces it
   (``consensus_signal``). An all-zero message means "no packet yet".
 * **Regressors**: the first entry of :math:`\hat z_{j,i}` is the measured
-  :math:`y_j` (spec 4.4); histories start constant at the first sample. Design
+  :math:`y_j` (§8.7); histories start constant at the first sample. Design
   lags are whole numbers of periods.
 * **Order 1**: :math:`u_{j,\varrho}` is the (T1.6) expression; :math:`q_{j,1}`
   obeys :math:`\dot q_{j,1} = -c_{j,1} q_{j,1}` (stays 0).
@@ -151,13 +151,13 @@ __all__ = [
     "AtcbaicParams",
 ]
 
-#: Neighbour-term modes of method-spec 4.4.
+#: Neighbour-term modes of docs/model.md §8.8.
 NEIGHBOUR_MODES: tuple[str, ...] = ("nn", "broadcast")
 #: What (T1.1) uses for the neighbour outputs: the neighbours' estimates y_hat_k
 #: when they send them ("estimate", "auto" if message_dim >= 1) or the received
 #: measured y_k ("measured", "auto" without a message channel).
 CONSENSUS_SIGNALS: tuple[str, ...] = ("auto", "estimate", "measured")
-#: Observer initial conditions: x_hat(0) = 0 (spec 4.5) or x_hat_1(0) = y(0).
+#: Observer initial conditions: x_hat(0) = 0 (§8.13) or x_hat_1(0) = y(0).
 OBSERVER_INITS: tuple[str, ...] = ("zero", "measured")
 #: Most design lags of the own regressors (finite-cover banks).
 MAX_LAGS = 8
@@ -170,59 +170,59 @@ _LAG_TOL = 1e-6
 class AtcbaicParams:
     """Design parameters of ATCBAIC and its kernel-flag baselines.
 
-    Defaults are method-spec 4.5 ([R][V]: stable on the default scenario). Gains are
+    Defaults are docs/model.md §8.13 (checked stable on the default scenario). Gains are
     common to all agents; the observer gains follow each agent's order.
 
     Parameters
     ----------
     c : float
-        Backstepping gain :math:`c_{j,i}`, all i (4.5: 4.0).
+        Backstepping gain :math:`c_{j,i}`, all i (§8.13: 4.0).
     observer_bandwidth : float
         :math:`\\omega_o`: observer gains :math:`k_{j,i}` are the coefficients of
-        :math:`(s + \\omega_o)^{n_j}` (4.3: 10 rad/s, i.e. (20, 100) for n = 2,
+        :math:`(s + \\omega_o)^{n_j}` (§8.6: 10 rad/s, i.e. (20, 100) for n = 2,
         (30, 300, 1000) for n = 3).
     iota : float
-        Command-filter time constant :math:`\\iota_{j,i}` (4.5: 0.02 s, must be
+        Command-filter time constant :math:`\\iota_{j,i}` (§8.13: 0.02 s, must be
         <= 0.02 here).
     lr, sigma : float
         Own-network adaptation rate :math:`\\tau_{j,i}` and sigma-modification
-        :math:`\\gamma_{j,i}` (4.5: 5.0, 0.05).
+        :math:`\\gamma_{j,i}` (§8.13: 5.0, 0.05).
     lr_L, sigma_L : float
         Neighbour-network rate :math:`\\tau_{j,L}` and :math:`\\gamma_{j,L}`
-        (4.5: 50.0, 0.05).
+        (§8.13: 50.0, 0.05).
     lr_rho, sigma_rho : float
         Inverse-gain rate :math:`\\tau_{j,\\varrho}` and leakage
-        :math:`\\gamma_{j,\\varrho}` (4.5: 0.02, 0.1).
+        :math:`\\gamma_{j,\\varrho}` (§8.13: 0.02, 0.1).
     q_hat_safeguards : bool
-        True (3.4): :math:`\\hat q` leaks to :math:`q_0` and is projected on
+        True (§8.10): :math:`\\hat q` leaks to :math:`q_0` and is projected on
         ``[q_hat_lower q0, q_hat_upper q0]``. False: (T1.16) as printed, leakage
         to 0 and no projection.
     q_hat_lower, q_hat_upper : float
-        Projection set as factors of :math:`q_0` (3.4: 1/3 and 3).
+        Projection set as factors of :math:`q_0` (§8.10: 1/3 and 3).
     rbf_nodes : int
-        M, nodes per own-network bank (4.4: 11).
+        M, nodes per own-network bank (§8.7: 11).
     rbf_span : float
-        Diagonal centres evenly spaced in ``[-rbf_span, rbf_span]`` (4.4: 5).
+        Diagonal centres evenly spaced in ``[-rbf_span, rbf_span]`` (§8.7: 5).
     rbf_width : float
-        Gaussian width b of the own networks (4.4: 2).
+        Gaussian width b of the own networks (§8.7: 2).
     regressor_lags : tuple of float
         Design lags :math:`\\bar\\tau` (s) of the own regressors, one bank each
-        (4.4: (0.2,)); ``()`` = current states only.
+        (§8.7: (0.2,)); ``()`` = current states only.
     neighbour : {"nn", "broadcast"}
-        Neighbour term (4.4): ``nn`` learns :math:`F_{j,L}` on a grid over each
+        Neighbour term (§8.8): ``nn`` learns :math:`F_{j,L}` on a grid over each
         neighbour's received output; ``broadcast`` receives the neighbours'
         :math:`\\hat y_k, \\dot{\\hat y}_k` as messages and uses
         :math:`F_{j,L} = -\\sum_k a_{jk}\\dot{\\hat y}_k` exactly.
     neighbour_lag : float
-        :math:`\\bar\\tau_L` (s) of the grid's velocity input (4.4: 0.1).
+        :math:`\\bar\\tau_L` (s) of the grid's velocity input (§8.8: 0.1).
     grid_y, grid_v : tuple of float
-        Grid lines in y and in velocity (4.4: {-2..2} and {-1, -0.5, 0, 0.5, 1}).
+        Grid lines in y and in velocity (§8.8: {-2..2} and {-1, -0.5, 0, 0.5, 1}).
     grid_width_y, grid_width_v : float
-        Grid widths (4.4: 1.0, 0.5).
+        Grid widths (§8.8: 1.0, 0.5).
     backlash_compensation : bool
-        False gives baseline (a) of 5.1: identity inverse.
+        False gives baseline (a), §9.1: identity inverse.
     eps_inv : float
-        Direction dead-band of the backlash inverse. Method-spec 3.3 uses 1e-4 with
+        Direction dead-band of the backlash inverse. docs/model.md §8.9.1 has 1e-4 with
         float64 measurements; the environment observes float32 (y rounded to
         ~6e-8 m), which the observer chain amplifies by k_1/iota^2 ~ 7.5e4 into
         ~5e-3 of noise on u_d, so a 1e-4 band lets the command flip across the
@@ -230,14 +230,14 @@ class AtcbaicParams:
         floor at unchanged RMS (measured: TV 26/3/19 vs 3250/180/940 on WMR,
         QUAD-A, QUAD-B; RMS within 1 %).
     pi_eps_factor : float
-        PI inverse regularisation for :math:`p_0 = 0` (3.3 item 4: 0.05).
+        PI inverse regularisation for :math:`p_0 = 0` (§8.9.3: 0.05).
     compensation : bool
-        False gives baseline (c) of 5.1 (DSC): :math:`q \\equiv 0`,
+        False gives baseline (c), §9.3 (DSC): :math:`q \\equiv 0`,
         :math:`\\eta \\equiv \\nu`.
     lk_damping : bool
         True adds the LK damping :math:`-\\kappa_{j,i}\\nu_{j,i}` of baseline (b).
     lk_rho_bar, lk_eps, lk_tau_dot_max, lk_kappa_max : float
-        LK constants of 5.1 b: assumed Lipschitz bound :math:`\\bar\\rho` (0.5),
+        LK constants of §9.2: assumed Lipschitz bound :math:`\\bar\\rho` (0.5),
         Young constant (0.5), :math:`\\dot\\tau_{max}` (0) and the cap (10).
     consensus_signal : {"auto", "estimate", "measured"}
         Neighbour outputs in (T1.1): ``estimate`` is the paper's
@@ -260,7 +260,7 @@ class AtcbaicParams:
     observer_init : {"zero", "measured"}
         ``measured`` (default): :math:`\\hat x_1(0) = y(0)`, the rest 0 -- the
         only measured state starts at its measurement. ``zero``:
-        :math:`\\hat x(0) = 0` as in method-spec 4.5 (paper-literal reading); on
+        :math:`\\hat x(0) = 0` as in docs/model.md §8.13 (paper-literal reading); on
         ``default`` it makes the initial observer error as large as y(0), which the
         high-gain chain turns into a 7 m overshoot and ~3 s of bang-bang
         saturation, for no steady-state gain (measured over 3 seeds: RMS within
@@ -379,7 +379,7 @@ class AtcbaicParams:
         )
 
     def observer_gains(self, order: int) -> tuple[float, ...]:
-        """Gains k_1..k_n: coefficients of :math:`(s + \\omega_o)^n` (spec 4.3).
+        """Gains k_1..k_n: coefficients of :math:`(s + \\omega_o)^n` (§8.6).
 
         Examples
         --------
@@ -601,7 +601,7 @@ def virtual_control_1(
     k1: float,
     y_tilde: float,
 ) -> float:
-    r"""First virtual control, Eq. (T1.6) with the bracket of method-spec 4.2.
+    r"""First virtual control, Eq. (T1.6) with the bracket of docs/model.md §8.11.
 
     .. math::
 
@@ -672,14 +672,14 @@ def compensation_rate(
 
     Implements Eqs. (T1.9) (i = 1: ``Q_prev = 0``), (T1.12) and (T1.17) (i = n:
     ``q_next = 0`` and no filter term) of [1]_, with the :math:`\mathcal{H}_j`
-    correction of method-spec 4.2.
+    correction of docs/model.md §8.11.
     """
     return -c_i * q_i + q_next - Q_prev + (varsigma_next - alpha_i)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
 def observer_rate(drive: float, nn_i: float, k_i: float, y_tilde: float) -> float:
-    r"""NN state observer with output injection (method-spec 4.3).
+    r"""NN state observer with output injection (docs/model.md §8.6).
 
     .. math::
 
@@ -733,7 +733,7 @@ def inverse_gain_step(
     q_max: float,
     dt: float,
 ) -> float:
-    r"""Adaptive inverse gain, Eq. (T1.16) with the safeguards of method-spec 3.4.
+    r"""Adaptive inverse gain, Eq. (T1.16) with the safeguards of docs/model.md §8.10.
 
     .. math::
 
@@ -752,7 +752,7 @@ def inverse_gain_step(
 def lk_damping_gain(
     order: int, i: int, row: FloatArray, x_hat: int, coef: float, kappa_max: float
 ) -> float:
-    r"""State-dependent LK damping gain of baseline (b), method-spec 5.1.
+    r"""State-dependent LK damping gain of baseline (b), docs/model.md §9.2.
 
     .. math::
 
@@ -795,7 +795,7 @@ def atcbaic_step(
 ) -> None:
     """One control tick of every agent of every env (the only kernel call of act).
 
-    Method-spec 4.6 steps 1-5 for agent j of env b, written out in the loop body:
+    docs/model.md §8.12 steps 1-5 for agent j of env b, written out in the loop body:
     the body calls only leaf functions (no array passed on) and makes no array
     views, so numba emits no atomic reference counting inside the loops (an
     agent-level function taking the arrays would cost two atomic updates per
@@ -894,7 +894,7 @@ def atcbaic_step(
                 if mode == MODE_BROADCAST:
                     F_L -= (
                         a * np.float64(obs[b, j, base + 3]) * scale
-                    )  # -sum_k a_jk dy_hat_k/dt (4.4)
+                    )  # -sum_k a_jk dy_hat_k/dt (§8.8)
                 else:
                     ring = S.hist_L + sl * lhl
                     if first:
@@ -1084,7 +1084,7 @@ def atcbaic_step(
                         )
                     Q_prev = H * s[q] if i == 0 else s[q + i]
                     s[q + i] += dt * rate
-            # observer (spec 4.3); ascending order reads x_hat_{i+1} before its update
+            # observer (§8.6); ascending order reads x_hat_{i+1} before its update
             for i in range(n):
                 drive = s[x_hat + i + 1] if i + 1 < n else u_rho
                 s[x_hat + i] += dt * observer_rate(drive, s[nn + i], p[k + i], y_tilde)
@@ -1105,14 +1105,14 @@ class Atcbaic(PackedController):
     ctx : ControlContext
         What the controller may know (never the true plant).
     params : AtcbaicParams, optional
-        Design parameters; defaults of method-spec 4.5.
+        Design parameters; defaults of docs/model.md §8.13.
     name : str, optional
         Registry name (variants share this class).
 
     Raises
     ------
     ValueError
-        If the controller period is too slow for the design (method-spec 6:
+        If the controller period is too slow for the design (docs/model.md §8.12:
         :math:`dt \\le \\iota/5` and :math:`dt\\,\\omega_o \\le 0.05`), a lag is not a
         whole number of periods, or ``neighbour="broadcast"`` without a 2-entry
         message channel.
@@ -1130,9 +1130,9 @@ class Atcbaic(PackedController):
     (2, 5, 1)
     """
 
-    #: Rule of method-spec 6: dt <= iota / DT_IOTA_RATIO.
+    #: Rule of docs/model.md §8.12: dt <= iota / DT_IOTA_RATIO.
     DT_IOTA_RATIO: ClassVar[float] = 5.0
-    #: Rule of method-spec 6: dt * omega_o <= DT_OBSERVER_MAX.
+    #: Rule of docs/model.md §8.12: dt * omega_o <= DT_OBSERVER_MAX.
     DT_OBSERVER_MAX: ClassVar[float] = 0.05
 
     def __init__(
@@ -1148,13 +1148,13 @@ class Atcbaic(PackedController):
         if dt > prm.iota / self.DT_IOTA_RATIO * (1 + _LAG_TOL):
             raise ValueError(
                 f"ATCBAIC: controller period ctx.dt = {dt} s > iota/5 = "
-                f"{prm.iota / self.DT_IOTA_RATIO} s (method-spec 6); run it at its "
-                "design rate, e.g. a scenario with sim.substeps = 1"
+                f"{prm.iota / self.DT_IOTA_RATIO} s (docs/model.md §8.12); run it at "
+                "its design rate, e.g. a scenario with sim.substeps = 1"
             )
         if dt * prm.observer_bandwidth > self.DT_OBSERVER_MAX * (1 + _LAG_TOL):
             raise ValueError(
                 f"ATCBAIC: ctx.dt * observer_bandwidth = {dt * prm.observer_bandwidth}"
-                f" > {self.DT_OBSERVER_MAX} (method-spec 6)"
+                f" > {self.DT_OBSERVER_MAX} (docs/model.md §8.12)"
             )
         if prm.consensus_signal == "estimate" and ctx.message_dim < 1:
             raise ValueError(

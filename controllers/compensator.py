@@ -1,6 +1,6 @@
 r"""Actuator compensation shared by every controller: inverse, then saturation.
 
-The second half of (T1.13) in [1]_ (method-spec 3.3-3.4):
+The second half of (T1.13) in [1]_ (docs/model.md §8.9):
 
 .. math::
 
@@ -12,7 +12,7 @@ backlash
 right-inverse with an internal model for ``backlash``, the analytic
 Prandtl-Ishlinskii inverse for ``pi``, the linear-part inverse for ``hysteresis``
 and the identity for ``none`` (or when compensation is switched off, baseline (a)
-of method-spec 5.1). The inverses themselves live in :mod:`controllers.inverse`.
+of docs/model.md §9.1). The inverses themselves live in :mod:`controllers.inverse`.
 For an identified ``backlash`` the compensator can instead be the *adaptive*
 backlash inverse of :mod:`controllers.adaptive_inverse` (Tao-Kokotovic), whose
 parameters the controller updates every tick with :func:`adapt`.
@@ -124,7 +124,7 @@ def inverse_params(
     enabled : bool
         False gives the identity inverse :math:`u = \\operatorname{sat}(u_d)`.
     eps_inv : float
-        Direction dead-band of the backlash inverse (method-spec 3.3 item 1).
+        Direction dead-band of the backlash inverse (docs/model.md §8.9.1).
     eps_p_factor : float
         PI regularisation :math:`\\varepsilon_p / \\hat m` for :math:`p_0 = 0`.
     adaptive : AdaptiveInverseDesign, optional
@@ -193,7 +193,7 @@ def compensate(
 
         u = \operatorname{sat}_{u_{max}}\bigl(\hat{\mathcal{B}}^{-1}[u_d]\bigr)
 
-    Implements Eq. (T1.13) of [1]_ with the compensators of method-spec 3.3. The
+    Implements Eq. (T1.13) of [1]_ with the compensators of docs/model.md §8.9. The
     backlash inverse's internal model :math:`\hat w` is advanced with the
     *saturated* command, so it stays the identified model of what was applied.
     The adaptive inverse uses its current estimates and records its mode for
@@ -251,7 +251,7 @@ def compensate(
         u = hysteresis_inverse(u_d, par[p0 + INV_C])
     else:
         u = u_d
-    u_sat = min(max(u, -u_max), u_max)  # saturation after the inverse (spec 4.5)
+    u_sat = min(max(u, -u_max), u_max)  # saturation after the inverse (§8.13)
     if kind in (KIND_BACKLASH, KIND_ADAPTIVE):
         state[s0 + IS_WHAT] = model_backlash_step(w_hat, u_sat, m, b_r, b_l)
     if u_sat != u:  # a saturated step does not adapt

@@ -1,6 +1,6 @@
 r"""Actuator compensators: map a desired actuator output u_d to a motor command u.
 
-Method-spec 3.3. The compensator runs in the controller and only knows *identified*
+docs/model.md §8.9. The compensator runs in the controller and only knows *identified*
 (hatted) actuator parameters; composed with the true actuator of
 :mod:`masenv.simulator.actuators` it gives :math:`w = (\mathcal{B} \circ
 \hat{\mathcal{B}}^{-1})
@@ -9,20 +9,20 @@ Method-spec 3.3. The compensator runs in the controller and only knows *identifi
 Symbol table:
 
 ================  =====================  =========  ================================
-code              paper / spec symbol    shape      equation / section
+code              paper / model symbol   shape      equation / section
 ================  =====================  =========  ================================
 ``u_d``           u_{j,d}                scalar     desired actuator output, (T1.13)
-``u``             u_j                    scalar     motor command (output), 3.3
+``u``             u_j                    scalar     motor command (output), §8.9.1
 ``u_prev``        u_{j}(k-1)             scalar     previous command (held in band)
 ``w_hat``         \hat{w}                scalar     internal backlash model output
-``m_hat``         \hat{m}                scalar     identified slope, 3.3 item 2
+``m_hat``         \hat{m}                scalar     identified slope, §8.9.2
 ``b_r_hat``       \hat{B}_r              scalar     identified right crossing
 ``b_l_hat``       \hat{B}_l              scalar     identified left crossing
-``eps``           \varepsilon_{inv}      scalar     direction dead-band, 3.3 item 1
-``p0``, ``p``     p_0, p_i               -, (M,)    PI weights, 3.2
-``r``             r_i                    (M,)       PI thresholds, 3.2
-``s``             s_i                    (M,)       loading-curve slopes, 3.2
-``p0_hat``        \hat{p}_0              scalar     inverse linear weight, 3.3 item 4
+``eps``           \varepsilon_{inv}      scalar     direction dead-band, §8.9.1
+``p0``, ``p``     p_0, p_i               -, (M,)    PI weights, §3.2
+``r``             r_i                    (M,)       PI thresholds, §3.2
+``s``             s_i                    (M,)       loading-curve slopes, §3.2
+``p0_hat``        \hat{p}_0              scalar     inverse linear weight, §8.9.3
 ``p_hat``         \hat{p}_i              (M,)+      inverse play weights (<= 0)
 ``r_hat``         \varphi(r_i)           (M,)+      inverse play thresholds
 ``z``             F_{\hat{r}_i}[u_d]     (M,)+      inverse play states
@@ -70,10 +70,10 @@ __all__ = [
     "pi_inverse_step",
 ]
 
-#: Direction dead-band of the discrete backlash inverse (method-spec 3.3 item 1).
+#: Direction dead-band of the discrete backlash inverse (docs/model.md §8.9.1).
 EPS_INV = 1e-4
 #: p_0 regularisation for a PI model without linear part, as a fraction of the
-#: final slope sum(p_i) (method-spec 3.3 item 4: epsilon_p = 0.05 m_hat).
+#: final slope sum(p_i) (docs/model.md §8.9.3: epsilon_p = 0.05 m_hat).
 EPS_P_FACTOR = 0.05
 
 
@@ -101,7 +101,7 @@ def backlash_inverse_step(
 
     then :math:`\hat{w}_k = \hat{\mathcal{B}}(\hat{w}_{k-1}, u_k)` with the
     backlash update :func:`masenv.simulator.actuators.backlash_step` and the identified
-    parameters. Implements method-spec 3.3 items 1-2 ([2]_).
+    parameters. Implements docs/model.md §8.9.1-§8.9.2 ([2]_).
 
     With exact parameters and :math:`\hat{w}_0 = w_0`, the true backlash output is
     :math:`w_k = \hat{w}_k` and :math:`|w_k - u_{d,k}| \le \varepsilon_{inv}` (equality
@@ -203,7 +203,7 @@ def pi_inverse_params(
         \hat{p}_i = -\frac{p_i}{s_i s_{i-1}},
 
     with :math:`s_i = p_0 + \sum_{l \le i} p_l` and :math:`s_0 = p_0`. Implements
-    method-spec 3.3 item 4 ([3]_, [4]_). Then
+    docs/model.md §8.9.3 ([3]_, [4]_). Then
     :math:`\Pi^{-1}[u_d] = c + \hat{p}_0 u_d + \sum_i \hat{p}_i F_{\hat{r}_i}[u_d]`
     satisfies :math:`\Pi[\Pi^{-1}[u_d]] = u_d` when all play states start at zero.
 
@@ -238,7 +238,7 @@ def pi_inverse_params(
     A PI operator with :math:`p_0 = 0` (e.g. a classic backlash) has a flat initial
     segment and no inverse. We then invert the nearby operator with
     :math:`p_0 := \varepsilon_p = \text{eps\_p\_factor} \cdot \sum_i p_i`, i.e. a
-    fraction of the final slope :math:`s_M` (the method-spec's
+    fraction of the final slope :math:`s_M` (docs/model.md §8.9.3,
     :math:`\varepsilon_p = 0.05 \hat{m}`). The composition with the true operator
     then leaves the residual :math:`-\varepsilon_p (u - c)`, small and proportional
     to the command, which the adaptive gain absorbs.
@@ -295,7 +295,7 @@ def pi_inverse_step(
 
         u_k = c + \hat{p}_0 u_{d,k} + \sum_{i=1}^{M} \hat{p}_i F_{\hat{r}_i}[u_d]_k
 
-    Implements method-spec 3.3 item 4 ([3]_) with the parameters of
+    Implements docs/model.md §8.9.3 ([3]_) with the parameters of
     :func:`pi_inverse_params`.
 
     Parameters
@@ -337,7 +337,7 @@ def hysteresis_inverse(u_d: float, c: float) -> float:
     Su et al.'s model ([5]_) splits the output as :math:`w = c u + d(u)` with
     :math:`|d(u)|` bounded; this compensator only inverts the linear part. The
     bounded hysteretic part :math:`d(u)` is left to the controller's adaptive law
-    (robust / adaptive bound), method-spec 3.3.
+    (robust / adaptive bound), docs/model.md §8.9.
 
     Parameters
     ----------

@@ -1,4 +1,4 @@
-r"""Linear consensus PID on measured outputs, baseline (d) of method-spec 5.1.
+r"""Linear consensus PID on measured outputs, baseline (d) of docs/model.md §9.4.
 
 .. math::
 
@@ -15,11 +15,11 @@ Symbol table:
 =============  ================================  ==========  =======================
 code           symbol                            shape       source
 =============  ================================  ==========  =======================
-``e``          e_j (consensus error)             (B, N)      spec 5.1 d
-``integral``   \int e_j dt                       (B, N)      spec 5.1 d
+``e``          e_j (consensus error)             (B, N)      §9.4
+``integral``   \int e_j dt                       (B, N)      §9.4
 ``e_f``        e_f (derivative filter state)     (B, N)      dirty derivative, T_f
 ``u_d``        u_{j,d}                           (B, N)      desired actuator output
-``u``          u_j = sat(B^-1[u_d])              (B, N)      spec 3.3
+``u``          u_j = sat(B^-1[u_d])              (B, N)      §8.9
 =============  ================================  ==========  =======================
 
 References
@@ -65,15 +65,15 @@ class PidParams:
     Parameters
     ----------
     kp, ki, kd : tuple of float, length 4
-        Gains for orders 1..4. Orders 2 and 3 are method-spec 5.1 d: (8, 2, 4)
-        and (4, 0.5, 3). Orders 1 and 4 are not in the spec [R]: (8, 2, 0) (a PI
+        Gains for orders 1..4. Orders 2 and 3 are docs/model.md §9.4: (8, 2, 4)
+        and (4, 0.5, 3). Orders 1 and 4 are the project's own: (8, 2, 0) (a PI
         loop of the same bandwidth as order 2) and the order-3 gains halved,
         (2, 0.25, 1.5); neither is tuned.
     t_f : float
-        Dirty-derivative time constant :math:`T_f` (spec 5.1 d: 0.05 s).
+        Dirty-derivative time constant :math:`T_f` (§9.4: 0.05 s).
     backlash_compensation : bool
-        Use the identified inverse (spec 5.1 d "with the same approximate
-        inverse"); False is the "PID, no inverse" row of spec 7.
+        Use the identified inverse (§9.4 "with the same approximate
+        inverse"); False is the "PID, no inverse" row of §12.
     eps_inv, pi_eps_factor : float
         Compensator constants, as in :class:`controllers.atcbaic.AtcbaicParams`.
     """
@@ -115,7 +115,7 @@ C_OY, C_OLW, C_OYR, C_ONB, C_OSTRIDE, C_DEG, C_STAB = range(7)
 def consensus_output_error(
     H: float, sum_a_y: float, B_pin: float, y: float, y_r: float
 ) -> float:
-    r"""Consensus error on measured outputs, method-spec 5.1 d.
+    r"""Consensus error on measured outputs, docs/model.md §9.4.
 
     .. math::
 
@@ -178,14 +178,14 @@ def pid_step(
 
 
 class Pid(PackedController):
-    """Consensus PID baseline (method-spec 5.1 d), batched over envs and agents.
+    """Consensus PID baseline (docs/model.md §9.4), batched over envs and agents.
 
     Parameters
     ----------
     ctx : ControlContext
         What the controller may know.
     params : PidParams, optional
-        Gains; defaults of method-spec 5.1 d.
+        Gains; defaults of docs/model.md §9.4.
     name : str, optional
         Registry name.
     """

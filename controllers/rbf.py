@@ -1,4 +1,4 @@
-r"""Gaussian radial-basis regressors of the ATCBAIC networks (method-spec 4.4).
+r"""Gaussian radial-basis regressors of the ATCBAIC networks (docs/model.md §8.7).
 
 Two node arrangements, both :math:`\psi_l(z) = \exp(-\|(z - c_l) \oslash b\|^2)`:
 
@@ -7,7 +7,7 @@ Two node arrangements, both :math:`\psi_l(z) = \exp(-\|(z - c_l) \oslash b\|^2)`
   diagonal, :math:`c_l = c_l \mathbb{1}` with :math:`c_l` evenly spaced in
   :math:`[-5, 5]`, one isotropic width (:func:`diagonal_moments`,
   :func:`gaussian_chain_dot`); one bank of M nodes per design lag :math:`\bar\tau`
-  (the finite-cover reading of method-spec 4.4);
+  (the finite-cover reading of docs/model.md §8.7);
 * **neighbour network** :math:`\psi_{j,L}`: for each in-neighbour k a
   tensor grid on :math:`(y_k, (y_k - y_k(t - \bar\tau_L)) / \bar\tau_L)`, weighted by
   :math:`a_{jk}` (:func:`grid_dot`, :func:`grid_adapt`).
@@ -51,7 +51,7 @@ Symbol table:
 =============  =======================  =========  ===============================
 code           symbol                   shape      equation
 =============  =======================  =========  ===============================
-``z``          \hat z_{j,i}             (D,)       own-network input, spec 4.4
+``z``          \hat z_{j,i}             (D,)       own-network input, §8.7
 ``c0``, ``h``  c_0, h                   scalar     first centre and spacing
 ``inv_w2``     1 / b^2                  scalar     width
 ``l_star``     l^*                      int        node nearest to mean(z)
@@ -279,7 +279,7 @@ def diagonal_moments(
         \qquad c_l = c_0 + l h,\ l = 0..M-1,
 
     (the lagged sum omitted without ``with_lag``: current-state regressor, the LK
-    baseline of method-spec 5.1 b), evaluated by :func:`gaussian_chain` from the
+    baseline of docs/model.md §9.2), evaluated by :func:`gaussian_chain` from the
     returned values.
 
     Returns

@@ -20,7 +20,7 @@ end reason    code  what happens
                     per-step reward); no learner bootstraps a diverged state
 ============  ====  ==========================================================
 
-Divergence is a termination (method-spec 6) because the frozen state is not a
+Divergence is a termination (docs/model.md §6.4) because the frozen state is not a
 state the episode could continue from; the penalty keeps termination unattractive
 (every reward is <= 0, so an unpunished termination would be the best return).
 

@@ -112,7 +112,7 @@ class LearnerOptions:
         commands the task needs, not the true plant: the nominal actuators'
         identified dead-zones (gaps <= 0.5 command units in every shipped
         scenario) plus the nominal channel's command for the leader's
-        acceleration, about 1 (method-spec 2.2: y_r = sin(0.5 t), identified
+        acceleration, about 1 (docs/model.md §10.2: y_r = sin(0.5 t), identified
         gains 1-8). In (0, u_max].
     command_scale_by_kind : tuple of (str, float)
         Per agent type overrides of ``command_scale`` (kinds of
@@ -122,7 +122,7 @@ class LearnerOptions:
         blocks are appended in :data:`FEATURES` order).
     rate_tau : float
         Time constant of the rate filters (s), in (0, MAX_RATE_TAU]. Default
-        0.05 s, the PID baseline's dirty-derivative constant (method-spec 5.1 d).
+        0.05 s, the PID baseline's dirty-derivative constant (docs/model.md §9.4).
     xi_history : int
         Past values of xi in ``xi_hist`` (frame stack), 1..MAX_XI_HISTORY (used
         only if ``"xi_hist"`` is in ``features``).

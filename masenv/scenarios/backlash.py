@@ -27,7 +27,7 @@ name                       what the plant has / what the designer knows
                            no gap offset: ``atcbaic`` is within 1 % of
                            ``atcbaic-nocomp`` there)
 ``backlash-pi-mismatch``   structural mismatch: true Prandtl-Ishlinskii
-                           actuators (method-spec 3.2) with thresholds
+                           actuators (docs/model.md §3.2) with thresholds
                            :data:`PI_THRESHOLD_FACTOR` x the defaults; the
                            designer assumes plain backlash with the PI's
                            weighted mean threshold as gap (:func:`pi_equivalent`)
@@ -80,7 +80,7 @@ WIDE_DRIFT_FREQ = 2 * np.pi / 40.0
 #: One-sided wear: right / left crossings relative to the wide gaps.
 ASYM_RIGHT = 1.6
 ASYM_LEFT = 0.4
-#: PI thresholds relative to the method-spec 3.2 defaults.
+#: PI thresholds relative to the docs/model.md §3.2 defaults.
 PI_THRESHOLD_FACTOR = 12.0
 
 

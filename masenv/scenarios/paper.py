@@ -1,7 +1,7 @@
-"""The paper-style heterogeneous scenario (method-spec 2.2) and its named variants.
+"""The paper-style heterogeneous scenario (docs/model.md §10.1) and its named variants.
 
 Numbers are literature-style reconstructions, not identified Quanser parameters
-(method-spec 8, item 5): each constant below cites its row of the method-spec table.
+(docs/model.md §10): each agent below is one row of the table of §10.1.
 """
 
 from __future__ import annotations
@@ -28,9 +28,10 @@ __all__ = [
     "paper_graph",
 ]
 
-#: Relative under-estimate of identified backlash slope and gaps (method-spec 3.3, e).
+#: Relative under-estimate of identified backlash slope and gaps (docs/model.md §8.9.2).
 IDENTIFICATION_ERROR = 0.15
-#: Designer's over-estimate of the channel gain b m (method-spec 4.5, q0 = 1/(1.2 b m)).
+#: Designer's over-estimate of the channel gain b m, q0 = 1/(1.2 b m) (docs/model.md
+#: §8.10).
 NOMINAL_GAIN_FACTOR = 1.2
 
 
@@ -51,7 +52,7 @@ def _backlash(m: float, b_r: float, b_l: float) -> ActuatorConfig:
 
 
 def paper_agents() -> tuple[AgentConfig, ...]:
-    """The five followers of method-spec 2.2 (rows 1-5)."""
+    """The five followers of docs/model.md §10.1 (rows 1-5)."""
     quad_a_lag = 0.15  # T_theta of QUAD-A (s), row 4
     quad_b_lag = 0.2  # T_theta of QUAD-B (s), row 5
     return (
@@ -151,7 +152,7 @@ def paper_agents() -> tuple[AgentConfig, ...]:
 
 
 def paper_graph() -> GraphConfig:
-    """The 5-node directed graph with its 3<->4 cycle (method-spec 2.3)."""
+    """The 5-node directed graph with its 3<->4 cycle (docs/model.md §4)."""
     return GraphConfig(
         adjacency=(
             (0, 0, 0, 0, 0),
@@ -173,8 +174,8 @@ def identified(
     """Designer's knowledge of ``agent``: channel gain and identified actuator.
 
     The identified backlash slope and gaps are under-estimated by ``error``
-    (method-spec 3.3 item 2); the channel gain b m is over-estimated by
-    ``gain_factor`` (method-spec 4.5). ``actuator`` overrides the identified model.
+    (docs/model.md §8.9.2); the channel gain b m is over-estimated by
+    ``gain_factor`` (docs/model.md §8.10). ``actuator`` overrides the identified model.
     """
     act = agent.actuator if actuator is None else actuator
     slope = act.slope if act.kind in ("none", "backlash") else 1.0
@@ -188,7 +189,7 @@ def identified(
 
 
 def default() -> Scenario:
-    """Method-spec 2.2: 2 UGVs, a WMR and 2 quadrotor channels, y_r = sin(0.5 t)."""
+    """docs/model.md §10.1: 2 UGVs, a WMR and 2 quadrotor channels, y_r = sin(0.5 t)."""
     agents = paper_agents()
     return Scenario(
         name="default",

@@ -38,9 +38,9 @@ __all__ = [
     "random_scenario",
 ]
 
-#: Identification error of the PI weights (alternating +-15 %, method-spec 3.3 item 4).
+#: Identification error of the PI weights (alternating +-15 %, docs/model.md §8.9.3).
 PI_IDENTIFIED_WEIGHT_FACTORS = (1.15, 0.85, 1.15, 0.85, 1.15)
-#: Identified PI thresholds are 10 % low (method-spec 3.3 item 4).
+#: Identified PI thresholds are 10 % low (docs/model.md §8.9.3).
 PI_IDENTIFIED_THRESHOLD_FACTOR = 0.9
 
 
@@ -71,7 +71,7 @@ def nominal() -> Scenario:
 
 
 def pi_actuator() -> Scenario:
-    """Prandtl-Ishlinskii "rounded gear backlash" actuators (method-spec 3.2)."""
+    """Prandtl-Ishlinskii "rounded gear backlash" actuators (docs/model.md §3.2)."""
     true_pi = ActuatorConfig(kind="pi")
     ident = dataclasses.replace(
         true_pi,
@@ -109,7 +109,7 @@ def backlash_mismatch() -> Scenario:
     The designer's knowledge (``nominal``) is that of the ``default`` scenario, so
     the paper's approximate inverse is built from gaps that are now far too small
     (0.85 / 1.6 = 53 % of the mean true gap) and from a wrong slope: the case the
-    paper leaves to future work (online compensation, issue 4).
+    paper leaves to future work (online compensation).
     """
     scn = default()
     agents = tuple(
@@ -127,7 +127,7 @@ def backlash_mismatch() -> Scenario:
 
 
 def comm_delay() -> Scenario:
-    """Piecewise-constant random link delays U[20, 150] ms (method-spec 2.4 model A)."""
+    """Piecewise-constant random link delays U[20, 150] ms (docs/model.md §5.2)."""
     return default().replace(name="comm-delay", comm=CommConfig(model="uniform"))
 
 
@@ -148,7 +148,7 @@ def homogeneous() -> Scenario:
 
 
 # ------------------------------------------------------------------ random scenarios
-#: Parameter ranges for random agents (uniform draws, method-spec 2.2 magnitudes).
+#: Parameter ranges for random agents (uniform draws, docs/model.md §10.1 magnitudes).
 LARGE_RANGES = {
     "delay": (0.05, 0.4),  # s
     "gap": (0.05, 0.4),  # backlash half-width
@@ -257,7 +257,7 @@ def random_scenario(
 ) -> Scenario:
     """``n_agents`` followers of the paper's types on a random leader-rooted graph.
 
-    Each follower copies a uniformly drawn paper agent (method-spec 2.2) of one of
+    Each follower copies a uniformly drawn paper agent (docs/model.md §10.1) of one of
     ``kinds`` and redraws its delays, backlash gaps, drift and gain scales, initial
     output and disturbance from :data:`LARGE_RANGES`; the designer's knowledge is
     :func:`~masenv.scenarios.paper.identified` as in the paper scenario. The graph

@@ -1,7 +1,7 @@
 r"""Actuator nonlinearities between the motor command u and the actuator output w.
 
 Scalar, float64-in/float64-out numba kernels, called once per plant step inside the
-simulator's compiled step kernel (method-spec 3.1-3.2). Every update is the *exact*
+simulator's compiled step kernel (docs/model.md §3). Every update is the *exact*
 discrete solution for an input that moves monotonically (linearly) between two
 samples, so all four models are rate independent: refining the input path by
 inserting samples on the straight line between two samples leaves the outputs at the
@@ -28,23 +28,23 @@ pushes it along the right line (u increasing) or the left line (u decreasing).
 Symbol table:
 
 ============  ======================  =========  ===================================
-code          paper / spec symbol     shape      equation / section
+code          paper / model symbol    shape      equation / section
 ============  ======================  =========  ===================================
-``u``         u_j                     scalar     motor command (input), 3.1
-``u_prev``    u_{k-1}                 scalar     previous command, 3.2 (hysteresis)
-``w``         w_j = B_j(u_j)          scalar     actuator output, 3.1-3.2
+``u``         u_j                     scalar     motor command (input), §3.1
+``u_prev``    u_{k-1}                 scalar     previous command, §3.3 (hysteresis)
+``w``         w_j = B_j(u_j)          scalar     actuator output, §3.1-§3.3
 ``w_prev``    w_{k-1}                 scalar     previous actuator output
-``m``         m                       scalar     backlash slope, 3.1
-``b_r``       B_r                     scalar     right crossing (>= 0), 3.1
-``b_l``       B_l                     scalar     left crossing (<= 0), 3.1
-``z``         F_{r_i}[v]              (M,)+      play-operator states, 3.2
-``v``         v = u - c               scalar     shifted PI input, 3.2
-``r``         r, r_i                  (M,)+      play thresholds, 3.2
-``p0``        p_0                     scalar     linear PI weight, 3.2
-``p``         p_i                     (M,)+      play weights, 3.2
-``c``         c                       scalar     PI centre (3.2) / hysteresis slope
-``alpha``     \alpha                  scalar     hysteresis rate, 3.2 (Su et al.)
-``b1``        B_1                     scalar     hysteresis coefficient, 3.2
+``m``         m                       scalar     backlash slope, §3.1
+``b_r``       B_r                     scalar     right crossing (>= 0), §3.1
+``b_l``       B_l                     scalar     left crossing (<= 0), §3.1
+``z``         F_{r_i}[v]              (M,)+      play-operator states, §3.2
+``v``         v = u - c               scalar     shifted PI input, §3.2
+``r``         r, r_i                  (M,)+      play thresholds, §3.2
+``p0``        p_0                     scalar     linear PI weight, §3.2
+``p``         p_i                     (M,)+      play weights, §3.2
+``c``         c                       scalar     PI centre (§3.2) / hysteresis slope
+``alpha``     \alpha                  scalar     hysteresis rate, §3.3 (Su et al.)
+``b1``        B_1                     scalar     hysteresis coefficient, §3.3
 ``n_ops``     M                       scalar     number of play operators used
 ============  ======================  =========  ===================================
 
@@ -88,7 +88,7 @@ def backlash_step(w_prev: float, u: float, m: float, b_r: float, b_l: float) -> 
             w_{k-1}       & \text{otherwise.}
         \end{cases}
 
-    Implements the discrete backlash of method-spec 3.1 ([2]_). It equals the scaled,
+    Implements the discrete backlash of docs/model.md §3.1 ([2]_). It equals the scaled,
     shifted play :math:`w = m F_r[u - c]` with :math:`r = (B_r - B_l)/2`,
     :math:`c = (B_r + B_l)/2`.
 
@@ -133,7 +133,7 @@ def play_step(z_prev: float, v: float, r: float) -> float:
 
         z_k = \min\bigl(\max(v_k - r,\; z_{k-1}),\; v_k + r\bigr)
 
-    Implements the discrete play of method-spec 3.2 ([3]_).
+    Implements the discrete play of docs/model.md §3.2 ([3]_).
 
     Parameters
     ----------
@@ -173,7 +173,7 @@ def pi_step(
 
         w_k = p_0 v_k + \sum_{i=1}^{M} p_i F_{r_i}[v]_k, \qquad v_k = u_k - c
 
-    Implements the PI model of method-spec 3.2 ([3]_). A classic backlash is the
+    Implements the PI model of docs/model.md §3.2 ([3]_). A classic backlash is the
     special case M = 1, :math:`p_0 = 0`.
 
     Parameters
@@ -227,8 +227,8 @@ def hysteresis_step(
                 \bigl(1 - e^{-\alpha |\Delta u|}\bigr),
         \qquad \Delta u = u_k - u_{k-1}.
 
-    Implements the per-step solution of method-spec 3.2 ([4]_); the derivation above
-    confirms the spec's formula (no correction needed). :math:`1 - e^{-x}` is
+    Implements the per-step solution (M3.4) of docs/model.md §3.3 ([4]_); the
+    derivation above confirms it (no correction needed). :math:`1 - e^{-x}` is
     evaluated as ``-expm1(-x)`` for accuracy at small steps.
 
     Parameters

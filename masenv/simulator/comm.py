@@ -1,4 +1,4 @@
-r"""Per-env random numbers, output measurement and packet delivery (method-spec 2.4).
+r"""Per-env random numbers, output measurement and packet delivery (docs/model.md §5.2).
 
 Random numbers are counter-based (splitmix64 of the env's key plus a counter times
 the golden ratio), so every env has its own reproducible stream whatever the batch.

@@ -131,7 +131,7 @@ TERM_KINDS: tuple[str, ...] = (
 ACTUATOR_KINDS: tuple[str, ...] = ("none", "backlash", "pi", "hysteresis")
 #: Leader reference families.
 LEADER_KINDS: tuple[str, ...] = ("sine", "multisine", "step", "ramp")
-#: Communication (packet delivery) models, method-spec 2.4.
+#: Communication (packet delivery) models, docs/model.md §5.2.
 COMM_MODELS: tuple[str, ...] = ("none", "uniform", "jitter", "markov")
 #: Agent types used for the one-hot feature in observations (default scenario, 2.2).
 AGENT_KINDS: tuple[str, ...] = ("ugv", "wmr", "quad")
@@ -347,7 +347,7 @@ def _instance(owner: str, name: str, value: Any, cls: type) -> None:
 def history_slots(delay: float, dt: float) -> int:
     """Ring slots a delay window of ``delay`` seconds needs at plant step ``dt``.
 
-    ``ceil(delay / dt)`` plus the three slots of method-spec 6 (interpolation and
+    ``ceil(delay / dt)`` plus the three slots of docs/model.md §7.2 (interpolation and
     safety), i.e. what :mod:`masenv.simulator.compile` allocates per state.
     """
     return math.ceil(delay / dt - 1e-9) + 3
@@ -462,7 +462,7 @@ class NoiseBand:
 
 @dataclass(frozen=True, slots=True, kw_only=True)
 class ActuatorConfig:
-    r"""Actuator nonlinearity between command u and output w (method-spec 3.1-3.2).
+    r"""Actuator nonlinearity between command u and output w (docs/model.md §3).
 
     * ``none``: w = u.
     * ``backlash``: classic backlash with slope ``slope`` and crossings
@@ -748,7 +748,7 @@ class LeaderConfig:
 # ----------------------------------------------------------------- communication
 @dataclass(frozen=True, slots=True, kw_only=True)
 class CommConfig:
-    """Packet delivery between followers (method-spec 2.4).
+    """Packet delivery between followers (docs/model.md §5.2).
 
     Every plant step each follower broadcasts ``(y_meas, message)``; the message is
     the last ``message_dim`` action entries (in [-1, 1]; a controller multiplies by
@@ -811,7 +811,7 @@ class CommConfig:
 # -------------------------------------------------------------------- simulation
 @dataclass(frozen=True, slots=True, kw_only=True)
 class SimConfig:
-    """Integration, limits and episode settings (method-spec 6).
+    """Integration, limits and episode settings (docs/model.md §7).
 
     Ranges: ``dt`` in :data:`DT_RANGE`; ``substeps`` an int in 1..10000;
     ``horizon`` in (0, MAX_TIME] s and at least one env step; ``state_delay_max``
@@ -883,7 +883,7 @@ class RewardConfig:
                \text{reward\_clip}\right)
 
     with :math:`\varepsilon_j = y_j - y_r`, true outputs and :math:`u_j` in physical
-    units (method-spec 2.5 defaults). Weights in [0, MAX_WEIGHT]; ``reward_clip`` in
+    units (docs/model.md §6.3 defaults). Weights in [0, MAX_WEIGHT]; ``reward_clip`` in
     (0, 1e12].
     """
 

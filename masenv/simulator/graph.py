@@ -2,7 +2,7 @@ r"""Communication graph algebra: adjacency, Laplacian, pinning, reachability.
 
 Pure numpy functions over a :class:`~masenv.simulator.config.GraphConfig` or over its
 arrays
-(method-spec 2.3). Followers are indexed ``0 .. N-1`` here (the paper's ``1 .. N``
+(docs/model.md §4.1). Followers are indexed ``0 .. N-1`` here (the paper's ``1 .. N``
 minus one).
 
 ==========  =======================  ===========================================  ======

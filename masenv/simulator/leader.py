@@ -1,6 +1,6 @@
 r"""Leader reference :math:`y_r(t)` with exact first and second derivatives.
 
-The leader is a signal, not an agent (method-spec 2.3). One numba kernel,
+The leader is a signal, not an agent (docs/model.md §4.2). One numba kernel,
 :func:`leader_eval`, evaluates it; the simulator's compiled kernels call it every
 plant step, and :func:`reference` loops the same kernel over a time grid, so both
 agree bit for bit.

@@ -1,4 +1,4 @@
-r"""Benchmark metrics: pure functions over sampled trajectories (method spec §5.2).
+r"""Benchmark metrics: pure functions over sampled trajectories (docs/model.md §11).
 
 ======================  ===================================================  =====
 name                    definition                                           unit
@@ -40,7 +40,7 @@ Conventions
   ``t_start <= t <= t_end`` (edges widened by a tiny fraction of the sample step, so
   that a boundary sample that is off by round-off is still included). The default
   steady-state window :func:`default_window` is the second half of the horizon,
-  :math:`W = [T/2, T]` of the method spec when ``t[0] = 0``.
+  :math:`W = [T/2, T]` of docs/model.md §11 when ``t[0] = 0``.
 * Sine fits use absolute time, so phases refer to ``t = 0``; lags are differences of
   phases and do not depend on that origin.
 * Columns that contain a non-finite sample inside the window (a diverged run) give
@@ -337,8 +337,9 @@ def default_window(t: npt.ArrayLike, fraction: float = STEADY_STATE_FRACTION) ->
 
         W = [t_{\mathrm{end}} - f\,(t_{\mathrm{end}} - t_0),\; t_{\mathrm{end}}]
 
-    With ``t[0] = 0`` and ``f = 1/2`` this is the spec's :math:`W = [T/2, T]`; with
-    ``t[0] != 0`` it is still the second half of the simulated span.
+    With ``t[0] = 0`` and ``f = 1/2`` this is the :math:`W = [T/2, T]` of
+    docs/model.md §11; with ``t[0] != 0`` it is still the second half of the
+    simulated span.
 
     Parameters
     ----------
@@ -775,7 +776,7 @@ def phase_lag_xcorr_deg(
     product cancels and :math:`c` has the same support at every lag). The integral
     is the trapezoid rule on the samples, with a fractional last step so that
     ``S`` need not be a whole number of samples; up to these endpoint weights it is
-    the spec's sum :math:`\sum_t y_r(t)\, y_j(t + \ell)`. The lag is
+    the sum of docs/model.md §11, :math:`\sum_t y_r(t)\, y_j(t + \ell)`. The lag is
     searched symmetrically, so a lead comes out negative, and refined below one
     sample by a parabola through the peak and its two neighbours.
 
@@ -1051,10 +1052,10 @@ def summarize(
     omega : float, array_like of float, or None
         Reference angular frequency (rad/s). A sequence of ``M >= 2`` distinct
         frequencies is a multi-sine reference: all components are fitted jointly
-        (method-spec 5.2, "fit each omega_m separately": one phase and amplitude per
-        component), every component gets ``phase_lag_deg@<omega>`` and
-        ``amplitude_ratio@<omega>`` (:func:`component_key`), and ``phase_lag_deg``
-        / ``amplitude_ratio`` are those of the *first* entry (pass the dominant
+        (docs/model.md §11: one phase and amplitude per component), every
+        component gets ``phase_lag_deg@<omega>`` and ``amplitude_ratio@<omega>``
+        (:func:`component_key`), and ``phase_lag_deg`` / ``amplitude_ratio`` are
+        those of the *first* entry (pass the dominant
         component first). ``None`` for a non-sinusoidal reference, in which case
         ``phase_lag_deg`` and ``amplitude_ratio`` are nan.
     window : tuple of float, optional

@@ -179,7 +179,7 @@ def test_divergence_is_a_termination_with_a_penalty() -> None:
 
 
 def test_divergence_flag_through_dummy_vec_env() -> None:
-    """Issue 8.4: SB3's DummyVecEnv must not mark a diverged step as a time limit."""
+    """Regression: SB3's DummyVecEnv must not mark a diverged step as a time limit."""
     vec_env = pytest.importorskip("stable_baselines3.common.vec_env")
     venv = vec_env.DummyVecEnv(
         [lambda: CentralizedEnv(state_bound=3.0), lambda: CentralizedEnv(horizon=SHORT)]
@@ -204,7 +204,7 @@ def test_divergence_flag_through_dummy_vec_env() -> None:
 
 
 def test_sb3_make_vec_env_with_the_registered_id() -> None:
-    """Issue 8.3: SB3's most common entry point passes render_mode="rgb_array"."""
+    """Regression: SB3's most common entry point passes render_mode="rgb_array"."""
     env_util = pytest.importorskip("stable_baselines3.common.env_util")
     venv = env_util.make_vec_env("masenv/Consensus-v1", n_envs=2, seed=0)
     obs = venv.reset()

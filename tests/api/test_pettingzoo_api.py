@@ -1,6 +1,6 @@
 """PettingZoo API compliance, determinism, fresh observations and bad input.
 
-Covers issue 2 sections 3-5 for the ``ConsensusEnv`` ParallelEnv and its AEC
+Covers the PettingZoo API requirements for the ``ConsensusEnv`` ParallelEnv and its AEC
 version: the official PettingZoo checkers, a multi-step seed test of our own
 (``parallel_seed_test`` of pettingzoo 1.27.0 stops after one step), and every
 bad-input case (the env must raise, name the culprit and leave its state unchanged).
@@ -518,7 +518,7 @@ def test_bad_seed_raises_and_changes_nothing(seed, error, pattern) -> None:
 
 # ------------------------------------------------------------------------- AEC
 def test_aec_rejects_a_bad_action_at_its_own_turn_and_stores_nothing() -> None:
-    """Issue 9: a NaN from follower_2 was reported at follower_4's turn and stayed
+    """Regression: a NaN from follower_2 was reported at follower_4's turn and stayed
     stored, so every later cycle raised until reset."""
     aec, twin = masenv.env(), masenv.env()
     aec.reset(seed=5)

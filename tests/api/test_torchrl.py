@@ -1,6 +1,6 @@
 """TorchRL: the PettingZoo env under ``PettingZooWrapper`` and the batched env.
 
-Issue 8.1: ``PettingZooWrapper.rollout()`` failed on the landed env (per-agent
+Regression: ``PettingZooWrapper.rollout()`` failed on the landed env (per-agent
 ``x`` of different lengths, reset infos without ``TimeLimit.truncated``, a string
 ``reason``). These tests run the real client across episode ends and its own spec
 checker, and check the batched ``ConsensusTorchRLEnv`` against ``BatchedCore`` and

@@ -3,7 +3,7 @@
 The reference rollout steps :class:`masenv.simulator.core.BatchedCore` with the
 controller's
 ``act`` from Python (not the bench's fused loop) and computes the metrics with
-plain numpy from their definitions (method-spec 5.2) and the leader written out by
+plain numpy from their definitions (docs/model.md §11) and the leader written out by
 hand, so neither the bench's task code nor :mod:`masenv.simulator.metrics` checks
 itself.
 """

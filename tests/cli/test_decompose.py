@@ -5,7 +5,8 @@ Known answers: on a plant without backlash the actuator shares are exactly zero
 nocomp row); the shares telescope to one; the oracle rows never enter the fair
 comparison; the privileged neighbour channel changes the closed loop only in its
 own row. Behaviour: on the backlash family the backlash share is at least 50 %
-(issue 11), on ``default`` it is small and the consensus chain dominates.
+(the backlash study's premise), on ``default`` it is small and the consensus
+chain dominates.
 """
 
 from __future__ import annotations
@@ -122,7 +123,7 @@ def test_neighbour_oracle_is_exact_on_a_rate_known_case():
 
 @pytest.mark.parametrize("name", FAMILY)
 def test_backlash_family_is_backlash_dominant(name):
-    """Issue 11: backlash share >= 50 % of ATCBAIC-nocomp's RMS (validation seed,
+    """Premise: backlash share >= 50 % of ATCBAIC-nocomp's RMS (validation seed,
     the bench's 40 s horizon and window; the neighbour row is not needed)."""
     dec = decompose.decompose(name, seeds=(100,), horizon=40.0, neighbours=False)
     assert dec.shares["backlash"] >= 0.5, decompose.markdown(dec)

@@ -1,6 +1,6 @@
-"""Plain-Python reference of the ATCBAIC tick (method-spec 4.2-4.6, 5.1 a-c).
+"""Plain-Python reference of the ATCBAIC tick (docs/model.md §8, §9.1-§9.3).
 
-Written from the spec's equations, independently of the numba kernel in
+Written from the equations of docs/model.md §8, independently of the numba kernel in
 ``controllers.atcbaic``: one object per agent, Python floats and lists, histories as
 growing lists, the inverse composed by hand. Slow, but easy to read against the
 paper's (T1.1)-(T1.17). The kernel must reproduce it to rounding error.

@@ -44,13 +44,13 @@ def test_atcbaic_bounded_full_horizon(scenario: str) -> None:
 
 
 def test_atcbaic_default_steady_rms_below_3cm() -> None:
-    """Issue 3: RMS of every agent over the second half of 40 s below 3 cm."""
+    """Requirement: RMS of every agent over the second half of 40 s below 3 cm."""
     scn = design_rate("default")
     tr = closed_loop(scn, "atcbaic", [0], scn.sim.horizon)
     _assert_healthy(tr)
     rms = tr.rms(scn.sim.horizon / 2)[0]
     assert np.all(rms < 0.03), rms
-    # and near the method-spec 7 prototype (2.5, 11.7, 21.5, 16.7, 16.0 mm)
+    # and near the docs/model.md §12 prototype (2.5, 11.7, 21.5, 16.7, 16.0 mm)
     assert rms[0] < 0.006
     assert np.all(rms[1:] < 0.03)
 
@@ -79,7 +79,7 @@ def test_broadcast_mode_closed_loop() -> None:
 
 
 def test_broadcast_beats_nn_on_default() -> None:
-    """Method-spec 7: exact neighbour velocities track better than the grid NN."""
+    """docs/model.md §12: exact neighbour velocities track better than the grid NN."""
     scn = design_rate("default", message_dim=2)
     nn = closed_loop(scn, "atcbaic", [0], scn.sim.horizon)
     bc = closed_loop(scn, "atcbaic", [0], scn.sim.horizon, neighbour="broadcast")

@@ -44,7 +44,7 @@ def test_consensus_error_t1_1() -> None:
 
 
 def test_virtual_control_1_bracket_t1_6() -> None:
-    # c_1 nu_1 is divided by H (method-spec 4.2 correction)
+    # c_1 nu_1 is divided by H (docs/model.md §8.11 correction)
     H, B, yd_r, F, c1, nu1, nn1, k1, yt = 2.0, 1.0, 0.5, 0.3, 4.0, 0.1, 0.05, 30.0, 1e-3
     want = (B * yd_r - F - c1 * nu1) / H - nn1 - k1 * yt
     assert virtual_control_1(H, B, yd_r, F, c1, nu1, nn1, k1, yt) == pytest.approx(want)
@@ -60,7 +60,7 @@ def test_virtual_control_i_t1_10() -> None:
 
 
 def test_compensated_error_dynamics_cancel() -> None:
-    """With (T1.9)/(T1.12)/(T1.17) and the H-correction, eta obeys method-spec 4.2.
+    """With (T1.9)/(T1.12)/(T1.17) and the H-correction, eta obeys docs/model.md §8.4.
 
     Build the nominal eta-dynamics of an n = 3 agent from nu-dynamics and q-rates
     at a random point and check eta_1' = -c eta_1 + H eta_2,

@@ -1,4 +1,4 @@
-"""The NN observer's error converges on a known linear plant (method-spec 4.3).
+"""The NN observer's error converges on a known linear plant (docs/model.md §8.6).
 
 Chain of n integrators with the exactly known input gain b, an ideal actuator and
 adaptation switched off, discretised like the controller (forward Euler at the

@@ -2,9 +2,9 @@
 
 One first-order follower x' = b w(u) (no drift, no delay, no noise), one plant step
 per env step. The command u_k = a_k u_max is held over step k; the actuator output
-is updated once at the start of the step from the held command (method-spec 6) and
+is updated once at the start of the step from the held command (docs/model.md §7) and
 held over it, so the plant update is exact: x_{k+1} = x_k + dt b w_k. The
-references below are plain Python transcriptions of method-spec 3.1-3.2 and of the
+references below are plain Python transcriptions of docs/model.md §3 and of the
 gap schedule documented in :class:`masenv.simulator.config.ActuatorConfig`; they never
 call
 :mod:`masenv.simulator.actuators` or the kernels.
@@ -87,7 +87,7 @@ def _run_reference(update: Callable[[int, float], float]) -> tuple[np.ndarray, .
 def _drifting_backlash(
     m: float, b_r: float, b_l: float, drift: float, omega: float
 ) -> Callable[[int, float], float]:
-    """Method-spec 3.1 discrete backlash with B(t_k) = B (1 + drift sin(omega t_k))."""
+    """Backlash of docs/model.md §3.1 with B(t_k) = B (1 + drift sin(omega t_k))."""
     state = {"w": 0.0}
 
     def update(k: int, u: float) -> float:
@@ -154,7 +154,7 @@ def test_prandtl_ishlinskii_actuator_in_the_loop() -> None:
 
 # ------------------------------------------------- backlash-like hysteresis
 def _hysteresis_exact(act: ActuatorConfig) -> Callable[[int, float], float]:
-    """Method-spec 3.2: exact solution of w' = a|u'|(c u - w) + B1 u' per step."""
+    """docs/model.md §3.3: exact solution of w' = a|u'|(c u - w) + B1 u' per step."""
     a, c, b1 = act.hyst_alpha, act.hyst_c, act.hyst_b1
     state = {"w": act.w0, "u": 0.0}  # the held command starts at 0
 

@@ -1,4 +1,4 @@
-"""Backlash inside the simulator loop (method-spec 3.1, style rule 38)."""
+"""Backlash inside the simulator loop (docs/model.md §3.1, style rule 38)."""
 
 from __future__ import annotations
 
@@ -79,7 +79,7 @@ def _play(z: float, v: float, r: float) -> float:
 def test_pi_actuator_in_the_loop_follows_the_equations() -> None:
     """pi-actuator scenario: w_k = p0 v_k + sum_i p_i F_{r_i}[v]_k, v = u - c, each
     play operator advanced once per plant step from the held command (written here
-    from method-spec 3.2, not from masenv.simulator.actuators)."""
+    from docs/model.md §3.2, not from masenv.simulator.actuators)."""
     scn = get("pi-actuator", substeps=3)
     trace = run_core(scn, _sine_commands(scn))
     u = trace.u[:, 0]

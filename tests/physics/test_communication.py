@@ -1,4 +1,4 @@
-"""Packet delivery between followers (method-spec 2.4) against the recorded history.
+"""Packet delivery between followers (docs/model.md §5.2) against the recorded history.
 
 All runs use ``substeps=1`` so every plant step is observed, and measurement noise
 (sigma = 0.01) so consecutive samples differ by ~0.01: delivering the packet of a
@@ -111,7 +111,7 @@ def test_model_uniform_delivers_the_interpolated_past() -> None:
 @pytest.mark.parametrize(
     ("drop_prob", "delay_min", "delay_max"),
     [
-        (0.0, 0.02, 0.15),  # the spec defaults without loss
+        (0.0, 0.02, 0.15),  # the default link delays without loss
         # heavy loss on a short link: 5 lost packets in a row (p = 0.08 per tick)
         # already outlast delay_max = 5 ticks, so ages beyond it must show up
         (0.6, 0.004, 0.01),

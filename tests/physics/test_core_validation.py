@@ -1,6 +1,6 @@
-"""BatchedCore input checks and numerical robustness (issue 9 items in the core).
+"""BatchedCore input checks and numerical robustness (hardening of the core).
 
-Each test is the regression test of one defect of issue 9: it fails on the code
+Each test is the regression test of one defect found in review: it fails on the code
 before the fix.
 """
 
@@ -48,7 +48,7 @@ def core4() -> BatchedCore:
     "shape", [(1, 5, 1), (4, 5), (4, 5, 2), (4, 4, 1), (5, 5, 1), ()]
 )
 def test_step_rejects_wrong_shapes_before_reading(core4, shape) -> None:
-    """Issue 9: a (1, 5, 1) batch on a core of 4 read past the array."""
+    """Regression: a (1, 5, 1) batch on a core of 4 read past the array."""
     before = _snapshot(core4)
     with pytest.raises(ValueError, match=r"actions: expected shape \(4, 5, 1\)"):
         core4.step(np.zeros(shape))
@@ -75,7 +75,7 @@ def test_step_rejects_non_real_actions(core4, bad) -> None:
 
 @pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
 def test_step_rejects_non_finite_naming_env_and_agent(core4, value) -> None:
-    """Issue 9: NaN actions gave NaN observations with diverged still False."""
+    """Regression: NaN actions gave NaN observations with diverged still False."""
     acts = np.zeros((4, 5, 1))
     acts[2, 3, 0] = value
     before = _snapshot(core4)
@@ -130,7 +130,7 @@ def test_step_accepts_float32_and_int_actions(core4) -> None:
     ],
 )
 def test_reset_validates_everything_first(core4, seeds, envs, error, match) -> None:
-    """Issue 9: reset(seeds=[7, -1]) reset env 0 and then raised (half-reset)."""
+    """Regression: reset(seeds=[7, -1]) reset env 0 and then raised (half-reset)."""
     for _ in range(3):
         core4.step(np.full((4, 5, 1), 0.01))
     before = _snapshot(core4)
@@ -171,7 +171,7 @@ def _unvalidated(obj, **fields):
 
 
 def test_reward_is_finite_when_a_state_overflows() -> None:
-    """Issue 9: state_bound=1.7e308, lambda_c=0, x0_std=1e160 gave NaN rewards
+    """Regression: state_bound=1.7e308, lambda_c=0, x0_std=1e160 gave NaN rewards
     (0 * inf in the consensus term)."""
     base = scenarios.get("default")
     scn = base.replace(
@@ -235,7 +235,7 @@ def _raw_leader(kind: str, **fields: object) -> tuple[object, ...]:
     ],
 )
 def test_leader_kernel_is_finite_for_extreme_parameters(args) -> None:
-    """Issue 9: ZeroDivisionError for rise_time=1e-170, NaN for slope=1e308.
+    """Regression: ZeroDivisionError for rise_time=1e-170, NaN for slope=1e308.
 
     The config layer now refuses these values (``LeaderConfig`` ranges); the
     compiled leader stays finite anyway, as a second line of defence.
@@ -265,7 +265,7 @@ def test_extreme_leader_configs_are_refused_by_name(fields) -> None:
 
 # ------------------------------------------------------ buffers by need
 def test_comm_none_allocates_no_packet_ring() -> None:
-    """Issue 9: delay_max=1e4 with model="none" allocated 420 MiB of buffers
+    """Regression: delay_max=1e4 with model="none" allocated 420 MiB of buffers
     (now refused above 10 s; 10 s would still have cost 5003 ring slots)."""
     base = scenarios.get("default")
     scn = base.replace(comm=CommConfig(model="none", delay_max=10.0))

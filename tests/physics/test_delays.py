@@ -175,7 +175,7 @@ def no_backlash_10s():
 
 
 def test_no_backlash_state_error_below_1e8(no_backlash_10s) -> None:
-    """Issue 7 target: max |x_env - x_ref| <= 1e-8 over 10 s at dt = 2 ms.
+    """Accuracy target: max |x_env - x_ref| <= 1e-8 over 10 s at dt = 2 ms.
 
     Measured 2.5e-11 (QUAD-A; the frozen-argument scheme this replaces: 3.4e-4).
     """

@@ -1,4 +1,4 @@
-"""Divergence detection (method-spec 6): flagged, frozen, everything stays finite."""
+"""Divergence (docs/model.md §6.4): flagged, frozen, everything stays finite."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The reward computed by hand for known states (RewardConfig, method-spec 2.5).
+"""The reward computed by hand for known states (RewardConfig, docs/model.md §6.3).
 
 Three first-order followers with x' = b u (ideal actuators, no drift, no delays,
 no noise) on a weighted graph, so every state after a step is known in closed form

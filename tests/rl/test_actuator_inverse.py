@@ -1,4 +1,4 @@
-"""The identified actuator inverse of the learner view (issue 10).
+"""The identified actuator inverse of the learner view.
 
 Differential test against the scalar backlash inverse of the controllers
 (:func:`controllers.inverse.backlash_inverse_step`) driven by hand, per env and
@@ -85,7 +85,7 @@ def test_learner_view_refuses_the_inverse_on_a_plain_core() -> None:
 
 
 def test_pid_law_through_the_view_tracks_like_the_pid_baseline() -> None:
-    # Kp e + Kd de/dt of method-spec 5.1 d on the view's xi and xi_rate features:
+    # Kp e + Kd de/dt of docs/model.md §9.4 on the view's xi and xi_rate features:
     # with the inverse the closed loop tracks to ~0.1 m, without it about twice worse
     scn = short_scenario("default", 20.0, x0_std=0.05)
     kp = np.array([8.0, 8.0, 4.0, 4.0, 4.0])

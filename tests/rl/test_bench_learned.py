@@ -13,7 +13,7 @@ from train.bench import benchmark
 @pytest.mark.parametrize("scenario", ["default", "backlash-mismatch"])
 def test_shipped_models_exist_and_are_small(scenario: str) -> None:
     # ppo and ppo-residual ship for both; the sac and mappo rows exist (LEARNED)
-    # but no sac or mappo model ships (issue 10: the best scratch learner is PPO)
+    # but no sac or mappo model ships (the best scratch learner is PPO)
     shipped = {"ppo", "ppo-residual"}
     assert set(benchmark.available_learned(scenario)) == shipped
     for kind in benchmark.available_learned(scenario):
@@ -57,7 +57,7 @@ def test_policy_argument_is_routed_by_kind() -> None:
 
 @pytest.mark.parametrize("kind", ["ppo", "ppo-residual"])
 def test_shipped_default_models_run_with_another_agent_count(kind: str) -> None:
-    """Issue 8.7: the default model on an 8-agent scenario failed after the warm-up
+    """Regression: the default model on an 8-agent scenario failed after the warm-up
     with a broadcast error; the policy input no longer depends on N."""
     policy = LearnedPolicy.load(benchmark.policy_path("default", kind))
     assert "agent_id" not in policy.policy_input.entries

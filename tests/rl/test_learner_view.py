@@ -1,4 +1,4 @@
-"""The learner view (issue 10): command scaling, local features, reward terms.
+"""The learner view: command scaling, local features, reward terms.
 
 Known answers against an independent numpy reference of the features computed
 from the env's own observations, and the fairness rules: features are functions of

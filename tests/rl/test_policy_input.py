@@ -1,8 +1,8 @@
 """Policy inputs independent of the agent count; bundles validated on load.
 
-Issue 8.7: the learned observation ended in a follower-index one-hot and its
+Regression: the learned observation ended in a follower-index one-hot and its
 width followed the graph's maximum in-degree, so the ``default`` policy failed on
-an 8-agent scenario after a 10 s warm-up with a broadcast error. Issue 9: bundles
+an 8-agent scenario after a 10 s warm-up with a broadcast error. Regression: bundles
 with NaN/negative variances, wrong lengths, a truncated model or metadata without
 ``kind`` failed late (inside torch) or with AssertionError/KeyError.
 """

@@ -1,4 +1,4 @@
-"""Scratch learners of issue 10: SAC and the centralised-critic PPO (MAPPO-style).
+"""Scratch learners: SAC and the centralised-critic PPO (MAPPO-style).
 
 The fairness rules are checked on the real networks: the MAPPO actor's output does
 not depend on the state part of its observation; the policy input refuses the

@@ -214,7 +214,7 @@ def test_learning_curves_use_a_log_scale_for_wide_ranges() -> None:
 
 
 def test_provenance_is_taken_before_training(tmp_path, monkeypatch) -> None:
-    """Regression (issue 11 runs): a merge into the checkout during a long run was
+    """Regression (seen in long runs): a merge into the checkout during a long run was
     recorded as the model's commit and source hashes, because provenance was read
     after training. Now the start state is recorded and any change is listed."""
     import train.learn.sb3 as tt

@@ -1,4 +1,4 @@
-"""Known answers and differential tests for the actuator kernels (method-spec 3.1-3.2).
+"""Known answers and differential tests for the actuator kernels (docs/model.md §3).
 
 The plain-Python references below are written independently of the numba kernels.
 """
@@ -179,7 +179,7 @@ def test_pi_initial_loading_curve() -> None:
     w = run_pi(s + c, PI_P0, PI_P, PI_R, c)
     phi = PI_P0 * s + np.maximum(s[:, None] - PI_R[None, :], 0.0) @ PI_P
     np.testing.assert_allclose(w, phi, rtol=0, atol=1e-12)
-    # final slope s_M = p0 + sum(p) = 1.0 (method-spec 3.2)
+    # final slope s_M = p0 + sum(p) = 1.0 (docs/model.md §3.2)
     assert (w[-1] - w[-2]) / (s[-1] - s[-2]) == pytest.approx(1.0, abs=1e-9)
 
 

@@ -39,7 +39,8 @@ def test_every_scenario_builds_and_round_trips(name: str) -> None:
     assert ObsLayout.for_scenario(scn).size == len(ObsLayout.for_scenario(scn).names())
 
 
-def test_default_matches_method_spec_table() -> None:
+def test_default_matches_the_model_table() -> None:
+    """The default scenario is the table of docs/model.md §10.1."""
     scn = scenarios.get("default")
     assert [a.order for a in scn.agents] == [2, 2, 3, 3, 3]
     assert [a.gain for a in scn.agents] == pytest.approx([1.2, 0.9, 4.0, 1 / 0.15, 5.0])
@@ -162,7 +163,7 @@ def test_mismatched_lengths_are_rejected() -> None:
         scn.replace(agents=scn.agents[:-1], nominal=scn.nominal[:-1])
 
 
-# ------------------------------------------------- issue 9: named errors, ranges
+# ------------------------------------------ hardening: named errors, ranges
 DEFAULT = scenarios.get("default")
 
 

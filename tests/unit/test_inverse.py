@@ -1,4 +1,4 @@
-r"""Compensators composed with the true actuators (method-spec 3.3).
+r"""Compensators composed with the true actuators (docs/model.md §8.9).
 
 Approximate backlash inverse: the bound tested here
 ------------------------------------------------------
@@ -16,7 +16,7 @@ model. Both are driven by the same command u and start at z_0 = z_hat_0 = 0.
 
        |w_k - u_d,k| <= m delta_B + |m - m_hat| (|u_d,k| + eps) / m_hat + eps.
 
-The method-spec's rough form m|B_r - B_r_hat| + |m - m_hat||u| is missing the term
+The reconstruction's rough form m|B_r - B_r_hat| + |m - m_hat||u| is missing the term
 |m - m_hat| max(B_r_hat, -B_l_hat) (z_hat lies in [u - B_r_hat, u - B_l_hat], not at
 u); ``test_spec_bound_in_terms_of_u_needs_the_gap_term`` shows the difference.
 """
@@ -45,7 +45,7 @@ PI_R = np.array(CFG.pi_thresholds)
 N_OPS = PI_P.size
 
 T = np.arange(0.0, 30.0, 0.01)
-#: Identification error of slope and gaps (method-spec 3.3 item 2, e = 0.15).
+#: Identification error of slope and gaps (docs/model.md §8.9.2, e = 0.15).
 E_ID = 0.15
 
 

@@ -395,7 +395,7 @@ def test_summarize_known_values() -> None:
 
 def test_summarize_multisine_reports_every_component() -> None:
     # y_j(t) = y_r(t - d_j) exactly: the lag of component m is omega_m d_j and every
-    # amplitude ratio is 1 (method-spec 5.2: each omega_m fitted, jointly here)
+    # amplitude ratio is 1 (docs/model.md §11: each omega_m fitted, jointly here)
     t = _time(DT_COARSE)
     omegas = (0.5, 1.3, 2.9)  # dominant component first
     amps = (1.0, 0.4, 0.2)

@@ -1,4 +1,4 @@
-r"""Learned backlash compensators against the issue-11 targets, and the gap sweep.
+r"""Learned backlash compensators against their targets, and the gap sweep.
 
 ``python -m train.bench.backlash_eval report --scenario S --policy P [--policy P2]``
 runs, on the test seeds (default 0-4) and the bench's horizon and window, every
@@ -23,7 +23,7 @@ the *same* policy on top of the same base controller on the ideal-actuator plant
 R^\mathrm{ideal}_\mathrm{learned}`; what it gains there has nothing to do with
 backlash (a feed-forward of the consensus-chain lag, a loop-gain change). The
 backlash part is :math:`G - G_\mathrm{ideal}` and its share
-:math:`(G - G_\mathrm{ideal}) / G` (issue 11: >= 60 %). For a residual on
+:math:`(G - G_\mathrm{ideal}) / G` (target: >= 60 %). For a residual on
 ``atcbaic`` the ideal plant still sees ATCBAIC's inverse (it is part of the
 controller), so there the counterfactual also contains the residual's answer to
 the inverse's own gap jumps.

@@ -41,7 +41,7 @@ delays, initial conditions) is drawn from the env's own generator at reset or fr
 its counter-based stream, independently of the actions, so every controller sees
 the same realisations for the same seed.
 
-Multi-sine leaders: each component is fitted (method-spec 5.2); the per-component
+Multi-sine leaders: each component is fitted (docs/model.md §11); the per-component
 lags and amplitude ratios are reported as ``phase_lag_deg@<omega>`` /
 ``amplitude_ratio@<omega>`` (and tabulated), and ``phase_lag_deg`` is the lag at the
 dominant (largest-amplitude) component.
@@ -117,7 +117,7 @@ METRICS = (
     "u_tv",
     "sat_frac",
 )
-#: Controllers compared by default (issue 3 section 4).
+#: Controllers compared by default (the paper's scheme and its baselines).
 DEFAULT_CONTROLLERS = ("atcbaic", "atcbaic-nocomp", "lk", "dsc", "pid")
 #: Rows filled by learned policies, loaded from :data:`MODELS_DIR` (the row of a
 #: bundle is its kind, ``ppo-residual-nocomp`` for a residual on the uncompensated
@@ -858,7 +858,7 @@ def claims(per: dict[str, dict[str, np.ndarray]]) -> dict[str, float]:
     * ``phase_lag_reduction_vs_pid``: 1 - |lag(atcbaic)|/|lag(pid)| (paper: 20 %);
     * ``rms_ratio_dsc_vs_atcbaic``: RMS(dsc)/RMS(atcbaic) at equal filter constant;
     * ``rms_improvement_<learned>_vs_atcbaic``: 1 - mean RMS / mean RMS(atcbaic)
-      (issue 4 target for the residual: >= 30 % on backlash-mismatch), and
+      (the residual's target: >= 30 % on backlash-mismatch), and
       ``tv_ratio_<learned>_vs_atcbaic``: mean TV(u) / mean TV(u) of atcbaic.
     """
 

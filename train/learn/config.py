@@ -62,7 +62,7 @@ SCRATCH = ("ppo", "sac", "mappo")
 #: (:class:`masenv.clients.learner_view.LearnerOptions`): commands of +-2 (the
 #: designer's bound on the commands the task needs; see ``command_scale``) and
 #: the local consensus error with the filtered rates of xi, of the own output and
-#: of each received neighbour output. Issue 10's ablation (docs/rl-experiments.md)
+#: of each received neighbour output. The ablation log (docs/rl-experiments.md)
 #: shows the raw env view (+-50 commands, outputs only) does not learn. Residuals
 #: act on the raw env (their base controller's command).
 LEARNER_PRESET = LearnerOptions(
@@ -82,7 +82,7 @@ CRITIC_WARMUP = {"ppo": 0, "residual": 2, "sac": 0, "mappo": 0}
 #: 20 ms RL period). residual: 0.995 (4 s): the residual acts through the base
 #: controller's adaptation and its graph neighbours over seconds; with 0.99 the
 #: trained residuals improved the next second and lost over the 20 s window
-#: (issue 4 notes: validation RMS rose from 17.3 to 29.9 mm in 1M steps).
+#: (training notes: validation RMS rose from 17.3 to 29.9 mm in 1M steps).
 GAMMA = {"ppo": 0.99, "residual": 0.995, "sac": 0.99, "mappo": 0.99}
 #: Model-selection rules (see ``TrainConfig.select``) and the default per kind.
 SELECT_KINDS: tuple[str, ...] = ("best", "best-tv", "last")
@@ -271,7 +271,7 @@ class TrainConfig:
     seed : int
         Run seed (torch, action sampling, env copies via ``seed_offset``).
     n_envs : int
-        Simulated copies B (SB3 sees B x N sub-envs). Default 8 (issue 4).
+        Simulated copies B (SB3 sees B x N sub-envs). Default 8.
     out : str
         Output directory.
     horizon : float or None
@@ -299,11 +299,11 @@ class TrainConfig:
         total variation of u, summed over agents, is at most ``select_tv_ratio``
         times that of the first evaluation, i.e. of the base controller for a
         residual, whose first evaluation is exactly the base controller) or
-        ``"last"``. ``None``: ``"best-tv"`` for residuals (issue 4 bounds the TV
+        ``"last"``. ``None``: ``"best-tv"`` for residuals (the residual's TV
         increase), ``"best"`` for PPO from scratch (its first evaluation is a
         random policy).
     select_tv_ratio : float
-        TV bound of ``"best-tv"``. Default 1.5 (issue 4: at most +50 %).
+        TV bound of ``"best-tv"``. Default 1.5 (at most +50 %).
     policy_entries : tuple of str or None
         Observation blocks the policy reads (:mod:`agents.policy_input`); ``None``:
         the env's blocks except ``time``, plus every residual extra
@@ -401,7 +401,7 @@ class TrainConfig:
             "eval_seeds",
             not held,
             f"{held} are test seeds of the benchmark ({TEST_SEEDS}): never train, "
-            "select or tune on them (issue 10 protocol)",
+            "select or tune on them (validation protocol)",
         )
         first = self.seed_offset + self.seed
         copies = set(range(first, first + self.n_envs))

@@ -1,4 +1,4 @@
-"""Closed-loop throughput cases of ``masenv speed`` (issue 3 section 6).
+"""Closed-loop throughput cases of ``masenv speed``.
 
 The paper's controller at its 500 Hz design rate on the default scenario, in the
 fused loop (:meth:`masenv.simulator.core.BatchedCore.run_closed_loop`): one environment,
@@ -32,8 +32,8 @@ __all__ = ["CLOSED_LOOP_BATCH", "CONTROLLER", "ClosedLoopRunner"]
 CONTROLLER = "atcbaic"
 #: Batch size of the aggregate case (enough envs to amortise the per-step calls).
 CLOSED_LOOP_BATCH = 16
-#: Real-time-factor targets: one env from issue 7 (ATCBAIC at 500 Hz, 1000x; was
-#: 150x in issue 3), the batch of 16 from issue 3 section 6.
+#: Real-time-factor targets: one env (ATCBAIC at 500 Hz, 1000x; the first target
+#: was 150x) and the batch of 16.
 RTF_SINGLE_TARGET = 1000.0
 RTF_BATCH_TARGET = 250.0
 

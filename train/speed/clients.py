@@ -1,4 +1,4 @@
-"""MARL-client throughput cases of ``masenv speed`` (issue 8).
+"""MARL-client throughput cases of ``masenv speed``.
 
 Importing this module registers, with :func:`train.speed.command.register_case`:
 

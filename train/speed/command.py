@@ -1,4 +1,4 @@
-"""Throughput benchmark of issue 2, section 6 (``masenv speed``).
+"""Throughput benchmark (``masenv speed``).
 
 All cases run on the same scenario (``default``: N = 5, 2 ms RK4, 10 plant steps per
 env step, state delays and backlash on) in one process, with the hygiene of
@@ -40,7 +40,7 @@ out,
 For cases that simulate our plant the table also gives ns per agent-substep:
 wall time per env step / (N agents x substeps plant steps).
 
-Non-default PPO cases (issue 4; ``--cases`` with the keys of :data:`PPO_CASES`):
+Non-default PPO cases (``--cases`` with the keys of :data:`PPO_CASES`):
 PPO end-to-end timesteps/s (timesteps / wall time of ``learn``, whole rollouts
 per repeat) with ATCBAIC inside every env step
 (:class:`agents.residual.ResidualCore`, 8 copies), next to the same PPO on
@@ -651,7 +651,7 @@ register_target(
         value=_median_of("batched"),
     )
 )
-#: Issue 7: the batched core at least twice VMAS's rate, one thread each.
+#: Target: the batched core at least twice VMAS's rate, one thread each.
 VMAS_RATIO_TARGET = 2.0
 register_target(
     Target(
@@ -674,7 +674,7 @@ register_target(
 
 
 # --------------------------------------------------------------------- PPO cases
-#: Simulated copies of the PPO cases (issue 4: n_envs=8; SB3 sees 8 x N sub-envs).
+#: Simulated copies of the PPO cases (n_envs=8; SB3 sees 8 x N sub-envs).
 PPO_COPIES = 8
 #: PPO settings of the ``ppo_*_train`` cases: ``masenv train``'s defaults
 #: (train.learn.config.PPOConfig), where the env share of the cost is largest.

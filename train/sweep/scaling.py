@@ -64,7 +64,7 @@ from train.sweep.grid import SweepConfig, SweepPlan, plan_sweep
 
 __all__ = ["main", "measure_task_sizes", "measure_workers"]
 
-#: Overhead bound of the task-size question (issue 12).
+#: Overhead bound of the task-size question (at most 5 % of the wall time).
 OVERHEAD_TARGET = 0.05
 
 
