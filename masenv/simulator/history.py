@@ -44,7 +44,7 @@ Cases: :math:`p \le 0` reads the completed interval :math:`o = \lfloor p \rfloor
 :math:`c\,h`: the argument lies inside the step being taken) extrapolates the last
 completed interval, :math:`o = -1`, :math:`\theta = 1 + p \in (1, 2)`; the
 extrapolation is :math:`O(h^4)` where the solution is smooth across :math:`t_k`
-and loses accuracy where w jumps (see the README section "Numerics" for the measured
+and loses accuracy where w jumps (see docs/numerics.md for the measured
 orders).
 
 The constant initial history :math:`x(s) = x(0)`, :math:`s \le 0`, is a history of
