@@ -9,7 +9,8 @@ A citation is dangling when it names
   ``docs/model.md`` replaces them;
 * a ticket by number (with a space, a hyphen or a hash before the number): say
   what the requirement is instead;
-* a ``docs/...`` path that does not exist;
+* a ``docs/...`` path that does not exist, or a relative Markdown link target
+  that does not exist next to the page that links it;
 * a section (the section sign and a number) that is not a heading of
   ``docs/model.md``, or a section sign in a file that never names that document.
 
@@ -37,6 +38,7 @@ _DESIGN_NOTES = re.compile(r"method[\s_-]?spec", re.IGNORECASE)
 _TICKET = re.compile(r"\bissues?[\s_-]?#?\d+", re.IGNORECASE)
 _DOCS_PATH = re.compile(r"(?<![\w/.])docs/[\w./-]*\w")
 _SECTION = re.compile(SIGN + r"\s*(\d+(?:\.\d+)*)")
+_MD_LINK = re.compile(r"\]\(([^)\s#]+)(?:#[^)]*)?\)")
 _HEADING = re.compile(r"^#{1,6}\s+" + SIGN + r"(\d+(?:\.\d+)*)\s", re.MULTILINE)
 
 
@@ -86,6 +88,13 @@ def dangling_references(root: Path) -> list[str]:
             for m in _DOCS_PATH.finditer(line):
                 if not (root / m.group(0)).exists():
                     found.append(f"{where}: {m.group(0)} does not exist")
+            if path.suffix == ".md":
+                for m in _MD_LINK.finditer(line):
+                    target = m.group(1)
+                    if "://" in target or target.startswith(("mailto:", "docs/")):
+                        continue  # external, or checked as a docs/ path above
+                    if not (path.parent / target).exists():
+                        found.append(f"{where}: link {target} does not exist")
             for m in _SECTION.finditer(line):
                 if not names_model:
                     found.append(f"{where}: {SIGN}{m.group(1)} without naming {MODEL}")
@@ -172,6 +181,16 @@ def test_readme_and_docs_pages_are_checked(tmp_path: Path) -> None:
         f"README.md:1: {missing} does not exist",
         f"{'docs'}/log.md:1: cites a ticket {ticket!r}",
     ]
+
+
+def test_relative_links_of_pages_resolve_next_to_the_page(tmp_path: Path) -> None:
+    root = _plant(tmp_path, _GOOD)
+    (root / "docs" / "page.md").write_text(
+        "See [the model](model.md), [a run](https://example.org/x.md) and "
+        "[the plot](" + "plot.png).\n"
+    )
+    page = "docs" + "/page.md"
+    assert dangling_references(root) == [f"{page}:1: link plot.png does not exist"]
 
 
 def test_missing_model_makes_every_section_dangling(tmp_path: Path) -> None:
