@@ -38,6 +38,8 @@ _DESIGN_NOTES = re.compile(r"method[\s_-]?spec", re.IGNORECASE)
 _TICKET = re.compile(r"\bissues?[\s_-]?#?\d+", re.IGNORECASE)
 _DOCS_PATH = re.compile(r"(?<![\w/.])docs/[\w./-]*\w")
 _SECTION = re.compile(SIGN + r"\s*(\d+(?:\.\d+)*)")
+#: A path segment in capitals (``NAME``) stands for any name: not a citation.
+_PLACEHOLDER = re.compile(r"/[A-Z][A-Z0-9_]*(?:/|$)")
 _MD_LINK = re.compile(r"\]\(([^)\s#]+)(?:#[^)]*)?\)")
 _HEADING = re.compile(r"^#{1,6}\s+" + SIGN + r"(\d+(?:\.\d+)*)\s", re.MULTILINE)
 
@@ -86,6 +88,8 @@ def dangling_references(root: Path) -> list[str]:
             for m in _TICKET.finditer(line):
                 found.append(f"{where}: cites a ticket {m.group(0)!r}")
             for m in _DOCS_PATH.finditer(line):
+                if _PLACEHOLDER.search(m.group(0)):
+                    continue  # a template such as docs/results/NAME/
                 if not (root / m.group(0)).exists():
                     found.append(f"{where}: {m.group(0)} does not exist")
             if path.suffix == ".md":
@@ -124,6 +128,7 @@ _MODEL_TEXT = f"# Model\n\n## {SIGN}1 Plant\n\n### {SIGN}1.2 Delays\n"
 _GOOD = (
     f'"""Plant of docs/model.md {SIGN}1, delays in {SIGN}1.2 (docs/model.md)."""\n'
     f"# the table of docs/model.md {SIGN}1.2 lists them\n"
+    "# outputs go to docs/results/NAME/, one directory per block\n"
 )
 #: (planted line, fragment of the expected complaint). Spelled in pieces so that
 #: this file does not cite anything itself.
@@ -161,7 +166,7 @@ def test_planted_bad_reference_is_reported(
     root = _plant(tmp_path, _GOOD + line + "\n")
     found = dangling_references(root)
     assert len(found) == 1
-    assert found[0].startswith("masenv/mod.py:3: ")
+    assert found[0].startswith("masenv/mod.py:4: ")
     assert reason in found[0]
 
 
