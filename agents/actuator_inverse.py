@@ -64,25 +64,30 @@ class InverseStepper:
         The wrapped stepper (actions ``(B, N, 1 + message_dim)`` in [-1, 1], the
         command entry in units of ``u_max``). Everything but :meth:`reset` and
         :meth:`step` passes through.
+    eps_inv : float
+        Direction dead-band of the backlash inverse (command units), > 0.
 
     Notes
     -----
-    The compensator constants are the scripted controllers' defaults
-    (:data:`controllers.inverse.EPS_INV`, :data:`controllers.inverse.EPS_P_FACTOR`);
+    The direction dead-band is ``eps_inv`` (default
+    :data:`controllers.inverse.EPS_INV`, the band of the bundles trained before it
+    was an option), the PI regularisation :data:`controllers.inverse.EPS_P_FACTOR`;
     a reset restarts the compensator of the reset envs (u(-1) = 0, w_hat = w_hat(0)).
     """
 
     #: Read by :class:`masenv.learner_view.LearnerStepper`.
     applies_inverse = True
 
-    def __init__(self, stepper: Any) -> None:
+    def __init__(self, stepper: Any, eps_inv: float = EPS_INV) -> None:
+        if not (isinstance(eps_inv, float) and np.isfinite(eps_inv) and eps_inv > 0):
+            raise ValueError(f"InverseStepper.eps_inv: a float > 0, got {eps_inv!r}")
         self.stepper = stepper
         scn = stepper.scenario
         self._u_max = float(scn.sim.u_max)
         self._par = np.zeros((scn.size, INV_PARAM_SIZE))
         for j, nom in enumerate(scn.nominal):
             self._par[j] = inverse_params(
-                nom.actuator, enabled=True, eps_inv=EPS_INV, eps_p_factor=EPS_P_FACTOR
+                nom.actuator, enabled=True, eps_inv=eps_inv, eps_p_factor=EPS_P_FACTOR
             )
         self._state = np.zeros((stepper.num_envs, scn.size, INV_STATE_SIZE))
         self._restart(range(stepper.num_envs))

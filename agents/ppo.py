@@ -195,7 +195,7 @@ def learner_view(stepper: Any, options: LearnerOptions | None) -> Any:
     if options is None or options.is_identity:
         return stepper
     if options.actuator_inverse:
-        stepper = InverseStepper(stepper)
+        stepper = InverseStepper(stepper, float(options.inverse_dead_band))
     return LearnerStepper(stepper, options)
 
 

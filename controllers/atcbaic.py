@@ -127,6 +127,7 @@ from controllers.compensator import (
     inverse_params,
     inverse_reset,
 )
+from controllers.inverse import SHARED_EPS_INV
 from controllers.rbf import (
     U,
     chain_decay,
@@ -228,7 +229,8 @@ class AtcbaicParams:
         ~5e-3 of noise on u_d, so a 1e-4 band lets the command flip across the
         gap (TV(u) x100 on the third-order agents). 0.01 sits above that noise
         floor at unchanged RMS (measured: TV 26/3/19 vs 3250/180/940 on WMR,
-        QUAD-A, QUAD-B; RMS within 1 %).
+        QUAD-A, QUAD-B; RMS within 1 %). Default
+        :data:`controllers.inverse.SHARED_EPS_INV`, the band new learned rows use.
     pi_eps_factor : float
         PI inverse regularisation for :math:`p_0 = 0` (3.3 item 4: 0.05).
     compensation : bool
@@ -290,7 +292,7 @@ class AtcbaicParams:
     grid_width_y: float = 1.0
     grid_width_v: float = 0.5
     backlash_compensation: bool = True
-    eps_inv: float = 1e-2
+    eps_inv: float = SHARED_EPS_INV
     pi_eps_factor: float = 0.05
     compensation: bool = True
     lk_damping: bool = False

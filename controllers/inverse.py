@@ -59,6 +59,7 @@ from masenv.types import FloatArray
 
 __all__ = [
     "EPS_INV",
+    "SHARED_EPS_INV",
     "EPS_P_FACTOR",
     "backlash_inverse_command",
     "backlash_inverse_step",
@@ -71,6 +72,13 @@ __all__ = [
 
 #: Direction dead-band of the discrete backlash inverse (method-spec 3.3 item 1).
 EPS_INV = 1e-4
+#: Direction dead-band shared by every row that runs the identified inverse on
+#: float32 observations: ATCBAIC's default and the learner view of new learned
+#: rows. The observations round y to ~6e-8 m; differentiating controllers and
+#: feature filters turn that into ~5e-3 command units of noise on u_d, and a band
+#: below it lets the command flip across the backlash gap on noise alone. 1e-2
+#: sits above that floor and far below the gaps (0.1-0.5 command units).
+SHARED_EPS_INV = 1e-2
 #: p_0 regularisation for a PI model without linear part, as a fraction of the
 #: final slope sum(p_i) (method-spec 3.3 item 4: epsilon_p = 0.05 m_hat).
 EPS_P_FACTOR = 0.05

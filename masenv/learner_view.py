@@ -27,7 +27,13 @@ code         symbol         shape      equation
 ``y_rate``   \dot{y}_j^f    (B, N)     filtered backward difference of y_j
 ``nb_rate``  \dot{y}_k^f    (B, N, S)  same for each received y_k (slot s)
 ``xi_hist``  xi_j(t - m h)  (B, N, M)  the last M values of xi_j (m = 1..M)
+``xi_int``   I_j            (B, N)     clipped running integral of xi_j
+``y_acc``    \ddot{y}_j^f   (B, N)     filtered difference of y_rate
+``v_star``   v^*_j          (B, N)     received-rate consensus velocity, below
+``a_star``   a^*_j          (B, N)     filtered difference of v_star
+``u_d_prev`` u_{j,d}(n-1)   (B, N)     previous command entry of the action
 ``alpha``    exp(-h / tau)  scalar     rate filter pole
+``beta``     exp(-h / tau2) scalar     acceleration filter pole
 ===========  =============  =========  ========================================
 
 .. math::
@@ -36,7 +42,28 @@ code         symbol         shape      equation
     \qquad \dot v^f_0 = 0,
 
 the discrete first-order low-pass (time constant :math:`\tau`) of the backward
-difference, for every ``v`` in (xi_j, y_j, y_k). Here ``y`` are *measured* outputs
+difference, for every ``v`` in (xi_j, y_j, y_k).
+
+The second group of features (opt-in, appended after the first) is built from the
+same received signals:
+
+.. math::
+
+    I_n = \operatorname{clip}(I_{n-1} + h\,\xi_n, \pm I_{max}), \quad I_0 = 0,
+
+    v^*_n = \frac{\sum_k a_{jk}\,\dot y^f_{k,n} + b_j\,\dot y_{r,n}}
+                 {\sum_k a_{jk} + b_j},
+
+with :math:`\dot y_r` the leader velocity the agent receives (0 unless pinned) and
+:math:`\dot y^f_k` the filtered received neighbour rates (so noise and link delays
+act on v* exactly as on the inputs it is made of); the accelerations
+:math:`\ddot y^f_j` and :math:`a^*_j` are the first-order low-pass (time constant
+:math:`\tau_2`, ``acc_tau``) of the backward difference of :math:`\dot y^f_j` and
+:math:`v^*_j`, started at 0. A second difference of a noisy output amplifies the
+noise by about :math:`1 / (h\,\tau)`, hence the separate, longer :math:`\tau_2`.
+``u_d_prev`` is the command entry of the previous action (command units, after the
+command scale; the desired actuator output when the actuator inverse is on), 0
+after a reset: the agent's own last decision. Here ``y`` are *measured* outputs
 (noise included), ``y_k`` the neighbour outputs as received (communication delays
 and drops apply), ``y_r`` the leader where pinned: exactly the observation's own
 entries. The features are computed at the learner's decision rate (one update per
@@ -69,20 +96,47 @@ from masenv.stepper import StepperSignals
 from masenv.types import BoolArray, FloatArray
 
 __all__ = [
+    "EXTRA_STATE",
     "FEATURES",
     "LearnerOptions",
     "LearnerStepper",
     "command_scales",
+    "extra_features_reset",
+    "extra_features_step",
     "features_reset",
     "features_step",
 ]
 
 #: Feature blocks :class:`LearnerStepper` can append (in this order).
-FEATURES: tuple[str, ...] = ("xi", "xi_rate", "y_rate", "nb_rate", "xi_hist")
+FEATURES: tuple[str, ...] = (
+    "xi",
+    "xi_rate",
+    "y_rate",
+    "nb_rate",
+    "xi_hist",
+    "xi_int",
+    "y_acc",
+    "v_star",
+    "a_star",
+    "u_d_prev",
+)
+#: The features of the first kernel (:func:`features_step`); the rest are built
+#: from its filtered rates by :func:`extra_features_step`.
+BASE_FEATURES = 5
 #: Largest ``xi_history``: the frame stack of xi stays a short memory.
 MAX_XI_HISTORY = 16
 #: Largest rate-filter time constant (s).
 MAX_RATE_TAU = 10.0
+#: Largest clip of the xi integral (units of xi times seconds).
+MAX_XI_INT_CLIP = 1e3
+#: Largest acceleration-filter time constant (s).
+MAX_ACC_TAU = 10.0
+#: Inverse dead-band of bundles that predate ``inverse_dead_band`` (command
+#: units; the method's discrete-inverse band, ``controllers.inverse.EPS_INV``).
+LEGACY_INVERSE_DEAD_BAND = 1e-4
+#: Largest inverse dead-band (command units): far below any actuator gap would
+#: still be a band; 1 is above every shipped gap, so the inverse would never move.
+MAX_INVERSE_DEAD_BAND = 1.0
 #: Largest reward scale / absolute-error weight (the reward stays float32-safe).
 MAX_REWARD_FACTOR = 1e6
 
@@ -122,6 +176,15 @@ class LearnerOptions:
     rate_tau : float
         Time constant of the rate filters (s), in (0, MAX_RATE_TAU]. Default
         0.05 s, the PID baseline's dirty-derivative constant (method-spec 5.1 d).
+    acc_tau : float
+        Time constant of the acceleration filters of ``y_acc`` and ``a_star`` (s),
+        in (0, MAX_ACC_TAU]. Default 0.1 s: twice ``rate_tau``, so the second
+        difference of a noisy output stays a usable signal (at noise_std 1e-3 m its
+        noise is a few tenths of m/s^2 instead of tens).
+    xi_int_clip : float
+        Bound of the ``xi_int`` integrator (anti wind-up; units of xi times s), in
+        (0, MAX_XI_INT_CLIP]. Default 1.0: a consensus error of 0.1 m held for
+        10 s, two orders above the steady errors of a tracking controller.
     xi_history : int
         Past values of xi in ``xi_hist`` (frame stack), 1..MAX_XI_HISTORY (used
         only if ``"xi_hist"`` is in ``features``).
@@ -148,17 +211,26 @@ class LearnerOptions:
         wraps the core with :class:`agents.actuator_inverse.InverseStepper`, and
         :class:`LearnerStepper` refuses a stepper that does not apply it.
         Default False (the policy commands the motor directly).
+    inverse_dead_band : float
+        Direction dead-band of that inverse (command units), in
+        (0, MAX_INVERSE_DEAD_BAND]. Default :data:`LEGACY_INVERSE_DEAD_BAND`
+        (1e-4), the band every bundle trained before this field existed ran with
+        (a bundle without the field loads with it, so its numbers stay). New rows
+        use ``controllers.inverse.SHARED_EPS_INV`` (1e-2), ATCBAIC's band.
     """
 
     command_scale: float | None = None
     command_scale_by_kind: tuple[tuple[str, float], ...] = ()
     features: tuple[str, ...] = ()
     rate_tau: float = 0.05
+    acc_tau: float = 0.1
+    xi_int_clip: float = 1.0
     xi_history: int = 4
     reward_scale: float = 1.0
     abs_error_weight: float = 0.0
     xi_weight: float = 0.0
     actuator_inverse: bool = False
+    inverse_dead_band: float = LEGACY_INVERSE_DEAD_BAND
 
     def __post_init__(self) -> None:
         s = self.command_scale
@@ -184,6 +256,12 @@ class LearnerOptions:
         tau = self.rate_tau
         if not (_real(tau) and 0 < tau <= MAX_RATE_TAU):
             raise _fail("rate_tau", f"in (0, {MAX_RATE_TAU}] s, got {tau!r}")
+        tau2 = self.acc_tau
+        if not (_real(tau2) and 0 < tau2 <= MAX_ACC_TAU):
+            raise _fail("acc_tau", f"in (0, {MAX_ACC_TAU}] s, got {tau2!r}")
+        c = self.xi_int_clip
+        if not (_real(c) and 0 < c <= MAX_XI_INT_CLIP):
+            raise _fail("xi_int_clip", f"in (0, {MAX_XI_INT_CLIP:g}], got {c!r}")
         m = self.xi_history
         if (
             isinstance(m, bool)
@@ -200,6 +278,11 @@ class LearnerOptions:
                 raise _fail(name, f"in [0, {MAX_REWARD_FACTOR:g}], got {w!r}")
         if not isinstance(self.actuator_inverse, bool):
             raise _fail("actuator_inverse", f"a bool, got {self.actuator_inverse!r}")
+        eps = self.inverse_dead_band
+        if not (_real(eps) and 0 < eps <= MAX_INVERSE_DEAD_BAND):
+            raise _fail(
+                "inverse_dead_band", f"in (0, {MAX_INVERSE_DEAD_BAND:g}], got {eps!r}"
+            )
 
     @property
     def is_identity(self) -> bool:
@@ -213,11 +296,14 @@ class LearnerOptions:
             "command_scale_by_kind": [list(p) for p in self.command_scale_by_kind],
             "features": list(self.features),
             "rate_tau": self.rate_tau,
+            "acc_tau": self.acc_tau,
+            "xi_int_clip": self.xi_int_clip,
             "xi_history": self.xi_history,
             "reward_scale": self.reward_scale,
             "abs_error_weight": self.abs_error_weight,
             "xi_weight": self.xi_weight,
             "actuator_inverse": self.actuator_inverse,
+            "inverse_dead_band": self.inverse_dead_band,
         }
 
     @classmethod
@@ -369,6 +455,90 @@ def features_step(
                 hist[b, j, 0] = xi
 
 
+#: Memory of :func:`extra_features_step` per env and agent: the xi integral, the
+#: last y rate, the filtered y acceleration, the last v*, the filtered a*, the
+#: previous command entry.
+EXTRA_STATE = 6
+
+
+@njit(cache=True)
+def extra_features_reset(
+    obs: np.ndarray,
+    envs: np.ndarray,
+    n_slots: int,
+    stride: int,
+    rate: np.ndarray,
+    ext: np.ndarray,
+) -> None:
+    """Start the second feature group of ``envs`` (after :func:`features_reset`)."""
+    for b in envs:
+        for j in range(obs.shape[1]):
+            ext[b, j, :] = 0.0
+            ext[b, j, 1] = rate[b, j, 1]
+            ext[b, j, 3] = _v_star(obs[b, j], rate[b, j], n_slots, stride)
+
+
+@njit(cache=True, inline="always")
+def _v_star(o: np.ndarray, rate: np.ndarray, n_slots: int, stride: int) -> float:
+    """Weighted mean of the received rates: neighbours' filtered, leader's own."""
+    num = float(o[2]) * float(o[4])  # b_j dy_r/dt (both 0 if unpinned)
+    den = float(o[2])
+    for s in range(n_slots):
+        a = float(o[5 + s * stride])
+        num += a * rate[2 + s]
+        den += a
+    return num / den if den > 0.0 else 0.0
+
+
+@njit(cache=True)
+def extra_features_step(
+    obs: np.ndarray,
+    envs: np.ndarray,
+    advance: bool,
+    n_slots: int,
+    stride: int,
+    h: float,
+    beta: float,
+    int_clip: float,
+    clip: float,
+    start: int,
+    u_d: np.ndarray,
+    rate: np.ndarray,
+    ext: np.ndarray,
+    out: np.ndarray,
+    which: np.ndarray,
+) -> None:
+    """Write the second feature group of ``envs`` from ``start`` on.
+
+    Reads the rates :func:`features_step` has just filtered (``rate``); the blocks
+    flagged in ``which`` are xi_int, y_acc, v_star, a_star, u_d_prev. With
+    ``advance`` the memory first takes one step of h (``u_d``: the command entry
+    of the action just applied, command units).
+    """
+    inv_h = 1.0 / h
+    for b in envs:
+        for j in range(obs.shape[1]):
+            o = obs[b, j]
+            e = ext[b, j]
+            if advance:
+                xi = _xi(o, n_slots, stride)
+                e[0] = min(max(e[0] + h * xi, -int_clip), int_clip)
+                yr = rate[b, j, 1]
+                e[2] = beta * e[2] + (1.0 - beta) * (yr - e[1]) * inv_h
+                e[1] = yr
+                vs = _v_star(o, rate[b, j], n_slots, stride)
+                e[4] = beta * e[4] + (1.0 - beta) * (vs - e[3]) * inv_h
+                e[3] = vs
+                e[5] = u_d[b, j]
+            r = out[b, j]
+            k = start
+            for f in range(which.shape[0]):
+                if which[f]:  # block f reads memory slot 0, 2, 3, 4, 5
+                    v = e[f + 1 if f > 0 else 0]
+                    r[k] = min(max(v, -clip), clip)
+                    k += 1
+
+
 # ---------------------------------------------------------------- the stepper
 class LearnerStepper(StepperSignals):
     """A batched stepper seen through :class:`LearnerOptions`.
@@ -419,11 +589,18 @@ class LearnerStepper(StepperSignals):
         self._which = np.array([f in options.features for f in FEATURES])
         self._h = scn.sim.env_dt
         self._alpha = math.exp(-self._h / options.rate_tau)
+        self._beta = math.exp(-self._h / options.acc_tau)
+        self._which_extra = self._which[BASE_FEATURES:].copy()
+        self._extra = bool(self._which_extra.any())
+        first = [e for e in self._extras() if e.name in FEATURES[:BASE_FEATURES]]
+        self._extra_start = first[-1].stop if first else self.layout.size
         self._clip = min(float(scn.sim.obs_clip), float(np.finfo(np.float32).max))
         b, n, slots = self.num_envs, stepper.n_agents, self.layout.max_in_degree
         self._prev = np.zeros((b, n, 2 + slots))
         self._rate = np.zeros((b, n, 2 + slots))
         self._hist = np.zeros((b, n, options.xi_history))
+        self._ext = np.zeros((b, n, EXTRA_STATE))
+        self._u_d = np.zeros((b, n))
         self._out = np.zeros((b, n, self._size), dtype=np.float32)
         self._all = np.arange(b, dtype=np.int64)
 
@@ -478,6 +655,24 @@ class LearnerStepper(StepperSignals):
             self._out,
             self._which,
         )
+        if self._extra:
+            extra_features_step(
+                obs,
+                envs,
+                advance,
+                self.layout.max_in_degree,
+                self.layout.neighbour_stride,
+                self._h,
+                self._beta,
+                self.options.xi_int_clip,
+                self._clip,
+                self._extra_start,
+                self._u_d,
+                self._rate,
+                self._ext,
+                self._out,
+                self._which_extra,
+            )
 
     def reset(
         self,
@@ -497,6 +692,15 @@ class LearnerStepper(StepperSignals):
             self._rate,
             self._hist,
         )
+        if self._extra:
+            extra_features_reset(
+                obs,
+                idx,
+                self.layout.max_in_degree,
+                self.layout.neighbour_stride,
+                self._rate,
+                self._ext,
+            )
         self._features(obs, idx, False)
         return self._out.copy()
 
@@ -504,6 +708,7 @@ class LearnerStepper(StepperSignals):
         """Scale the commands, step, append the features, shape the reward."""
         acts = np.array(actions, dtype=np.float64)
         acts[..., 0] *= self._scale
+        self._u_d[:] = acts[..., 0] * self.scenario.sim.u_max
         obs, rew, diverged = self.stepper.step(acts)
         self._features(np.asarray(obs, dtype=np.float32), self._all, True)
         out = self._out.copy()
