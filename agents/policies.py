@@ -30,7 +30,11 @@ __all__ = [
 ]
 
 #: Engines a bundle may name, and the module that loads each.
-ENGINES: dict[str, str] = {"sb3": "agents.ppo", "rllib": "agents.rllib_policy"}
+ENGINES: dict[str, str] = {
+    "sb3": "agents.ppo",
+    "rllib": "agents.rllib_policy",
+    "linear": "agents.linear_policy",
+}
 #: Metadata file of every bundle.
 BUNDLE_META = "policy.json"
 
@@ -125,6 +129,10 @@ def load_policy(path: str | Path) -> Policy:
         from agents.rllib_policy import RllibPolicy
 
         return RllibPolicy.load(path)
+    if engine == "linear":
+        from agents.linear_policy import LinearPolicy
+
+        return LinearPolicy.load(path)
     from agents.ppo import LearnedPolicy
 
     return LearnedPolicy.load(path)

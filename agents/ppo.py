@@ -82,6 +82,9 @@ __all__ = [
 KINDS: tuple[str, ...] = ("ppo", "ppo-residual", "sac", "mappo")
 #: Kinds that act with the env's own action (command and message) from scratch.
 SCRATCH_KINDS: tuple[str, ...] = ("ppo", "sac", "mappo")
+#: Kinds of the numpy linear policies (:mod:`agents.linear_policy`): they act on
+#: the env's own action like the scratch kinds.
+LINEAR_KINDS: tuple[str, ...] = ("ars",)
 #: SB3 algorithm of each kind's ``model.zip``.
 MODEL_CLASSES: dict[str, type[BaseAlgorithm]] = {
     "ppo": PPO,
@@ -126,7 +129,7 @@ def make_stepper(
     residual : ResidualConfig, optional
         Residual settings (``"ppo-residual"`` only; default ``ResidualConfig()``).
     """
-    if kind in SCRATCH_KINDS:
+    if kind in SCRATCH_KINDS or kind in LINEAR_KINDS:
         return HoldCore(scenario, num_envs)
     if kind == "ppo-residual":
         return ResidualCore(scenario, num_envs, residual)

@@ -119,7 +119,7 @@ DEFAULT_CONTROLLERS = ("atcbaic", "atcbaic-nocomp", "lk", "dsc", "pid")
 #: Rows filled by learned policies, loaded from :data:`MODELS_DIR` (the row of a
 #: bundle is its kind, ``ppo-residual-nocomp`` for a residual on the uncompensated
 #: base: :func:`learned_row`).
-LEARNED = ("ppo", "ppo-residual", "ppo-residual-nocomp", "sac", "mappo")
+LEARNED = ("ppo", "ppo-residual", "ppo-residual-nocomp", "sac", "mappo", "ars")
 #: Shipped trained policies: ``models/<scenario>/<kind>/``.
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 #: Golden-metrics file guarded by tests/regression (regenerated only explicitly).

@@ -641,9 +641,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``masenv train``."""
     parser.add_argument(
         "kind",
-        choices=(*KINDS, "curve"),
-        help="ppo, sac, mappo (scratch), residual, or curve (plot the learning "
-        "curves of --runs)",
+        choices=(*KINDS, "curve", "ars"),
+        help="ppo, sac, mappo (scratch), residual, curve (plot the learning "
+        "curves of --runs), or ars (random search over a linear policy, "
+        "train.ars)",
     )
     parser.add_argument(
         "--runs",

@@ -591,6 +591,10 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
 
 def cli(args: argparse.Namespace) -> int:
     """Entry point of ``masenv train`` (prints a short summary)."""
+    if args.kind == "ars":  # numpy linear policy: its own trainer
+        from train.ars import cli as ars_cli
+
+        return ars_cli(args)
     if args.kind == "curve":
         runs = [r for r in args.runs.split(",") if r]
         if not runs:

@@ -1,0 +1,119 @@
+"""ARS over the linear per-kind policy: it learns, it is deterministic, its bundle
+round-trips and the bench runs it as the ``ars`` row."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from agents.linear_policy import LinearPolicy, linear_actions
+from agents.policies import load_policy
+from agents.ppo import rollout_learned
+from train import benchmark
+from train.ars import DIVERGED_COST, ArsConfig, episode_cost, train
+
+#: A small task: 6 s episodes, 4 directions, 1 seed each (8 envs per batch).
+SMALL = {
+    "horizon": 6.0,
+    "directions": 4,
+    "top": 2,
+    "seeds_per_direction": 1,
+    "eval_every": 4,
+    "val_seeds": (100, 101),
+}
+
+
+@pytest.fixture(scope="module")
+def small_run():
+    return train(ArsConfig(iterations=12, **SMALL))
+
+
+def test_ars_improves_the_small_task_cost(small_run) -> None:
+    """From the zero policy (no command) the validation cost falls by at least 0.5,
+    i.e. the geometric-mean RMS shrinks by e^0.5 = 1.6x or more."""
+    hist = small_run.history
+    assert hist[0]["iteration"] == 0 and hist[-1]["iteration"] == 12
+    start, best = hist[0]["cost"], min(h["cost"] for h in hist)
+    assert best <= start - 0.5, [h["cost"] for h in hist]
+    assert small_run.policy.info["validation"]["cost"] == best
+    assert small_run.env_steps == 12 * 8 * 300 + 4 * 2 * 300
+
+
+def test_same_seed_same_bits_other_seed_other_weights() -> None:
+    a = train(ArsConfig(iterations=2, **SMALL))
+    b = train(ArsConfig(iterations=2, **SMALL))
+    c = train(ArsConfig(iterations=2, seed=1, **SMALL))
+    assert np.array_equal(a.policy.weights, b.policy.weights)
+    assert np.array_equal(a.policy.obs_std, b.policy.obs_std)
+    assert [h["cost"] for h in a.history] == [h["cost"] for h in b.history]
+    assert not np.array_equal(a.policy.weights, c.policy.weights)
+
+
+def test_bundle_round_trip_acts_identically(small_run, tmp_path) -> None:
+    pol = small_run.policy
+    path = pol.save(tmp_path / "ars")
+    back = load_policy(path)
+    assert isinstance(back, LinearPolicy)
+    assert np.array_equal(back.weights, pol.weights)
+    assert back.options == pol.options and back.policy_input == pol.policy_input
+    rng = np.random.default_rng(3)
+    obs = rng.normal(size=(2, 5, pol.policy_input.size))
+    start = pol.policy_input.offset("kind")
+    obs[..., start : start + 3] = 0.0
+    obs[..., start] = 1.0  # every agent of the first kind
+    np.testing.assert_array_equal(back.act(obs), pol.act(obs))
+    meta = json.loads((path / "policy.json").read_text())
+    assert meta["learner_options"]["inverse_dead_band"] == 1e-2
+    del meta["weights"]
+    (path / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(ValueError, match="weights"):
+        LinearPolicy.load(path)
+
+
+def test_linear_actions_against_a_loop() -> None:
+    rng = np.random.default_rng(0)
+    x, w = rng.normal(size=(3, 4)), rng.normal(size=(3, 1, 5))
+    mu, sd = rng.normal(size=(3, 4)), rng.uniform(0.5, 2, (3, 4))
+    want = [np.clip(w[i, 0, :4] @ ((x[i] - mu[i]) / sd[i]) + w[i, 0, 4], -1, 1)
+            for i in range(3)]
+    np.testing.assert_allclose(linear_actions(x, w, mu, sd)[:, 0], want)
+
+
+def test_episode_cost_and_divergence() -> None:
+    rms = np.array([[1e-3, 1e-2], [1.0, 1.0]])
+    tv = np.array([[10.0, 0.0], [0.0, 0.0]])
+    c = episode_cost(rms, tv, np.array([False, True]), 0.1, 10.0)
+    assert c[0] == pytest.approx(np.log([1e-3, 1e-2]).mean() + 0.1 * np.log(2) / 2)
+    assert c[1] == DIVERGED_COST
+
+
+def test_bench_loads_and_runs_the_ars_row(small_run, tmp_path) -> None:
+    path = small_run.policy.save(tmp_path / "ars")
+    assert benchmark.policy_args([str(path)]) == {"ars": str(path)}
+    cfg = benchmark.BenchConfig(
+        scenario="default",
+        controllers=("ars",),
+        policies={"ars": str(path)},
+        seeds=(0,),
+        horizon=2.0,
+        progress=False,
+        figures=False,
+    )
+    doc, rolls = benchmark.run(cfg)
+    assert rolls["ars"].y.shape == (1, 1001, 5)
+    # the bench's rollout is the policy's own learned rollout
+    ro = rollout_learned(small_run.policy, "default", [0], horizon=2.0)
+    np.testing.assert_array_equal(ro.u, rolls["ars"].u)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [("top", 5), ("iterations", 0), ("noise", 0.0), ("features", ("bogus",)),
+     ("val_seeds", (1000,)), ("inverse_dead_band", 0.0), ("scenario", "nope")],
+)
+def test_config_rejects_bad_values_by_name(field: str, value: object) -> None:
+    name = "inverse_dead_band" if field == "inverse_dead_band" else field
+    with pytest.raises(ValueError, match=name):
+        ArsConfig(directions=4, **{field: value})
