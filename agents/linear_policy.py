@@ -67,13 +67,15 @@ def _array(value: Any, shape: tuple[int, ...], name: str) -> FloatArray:
     except (TypeError, ValueError):
         raise ValueError(f"LinearPolicy.{name}: expected numbers") from None
     if arr.shape != shape:
-        raise ValueError(f"LinearPolicy.{name}: expected shape {shape}, got {arr.shape}")
+        raise ValueError(
+            f"LinearPolicy.{name}: expected shape {shape}, got {arr.shape}"
+        )
     if not np.isfinite(arr).all():
         raise ValueError(f"LinearPolicy.{name}: values must be finite")
     return arr
 
 
-@dataclass(frozen=True, slots=True, kw_only=True)
+@dataclass(slots=True, kw_only=True)
 class LinearPolicy:
     """A trained linear policy per agent kind.
 
@@ -181,7 +183,9 @@ class LinearPolicy:
             row[AGENT_KINDS.index(name)] = r
         out = row[global_kind]
         if (out < 0).any():
-            raise ValueError("LinearPolicy: an agent kind the policy was not trained on")
+            raise ValueError(
+                "LinearPolicy: an agent kind the policy was not trained on"
+            )
         return out
 
     # ------------------------------------------------------------ acting
@@ -251,7 +255,9 @@ class LinearPolicy:
             )
         for key in ("train_config", "info"):
             if not isinstance(meta.get(key, {}), dict):
-                raise ValueError(f"linear policy bundle: field {key!r} must be an object")
+                raise ValueError(
+                    f"linear policy bundle: field {key!r} must be an object"
+                )
         return cls(
             kind=meta["kind"],
             scenario=str(meta["scenario"]),
@@ -281,7 +287,9 @@ class LinearPolicy:
         try:
             meta = json.loads(meta_path.read_text())
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise ValueError(f"{meta_path}: unreadable policy metadata ({exc})") from None
+            raise ValueError(
+                f"{meta_path}: unreadable policy metadata ({exc})"
+            ) from None
         if not isinstance(meta, dict):
             raise ValueError(f"{meta_path}: expected a JSON object")
         try:
@@ -315,7 +323,9 @@ def zero_policy_norm(n_kinds: int, n_features: int) -> tuple[FloatArray, FloatAr
     return np.zeros((n_kinds, n_features)), np.ones((n_kinds, n_features))
 
 
-def std_from_moments(count: np.ndarray, total: np.ndarray, sq: np.ndarray) -> FloatArray:
+def std_from_moments(
+    count: np.ndarray, total: np.ndarray, sq: np.ndarray
+) -> FloatArray:
     """Standard deviation from running sums (count (K,), sums (K, F)), floored."""
     c = np.maximum(count, 1.0)[:, None]
     mean = total / c

@@ -59,8 +59,8 @@ from masenv.types import FloatArray
 
 __all__ = [
     "EPS_INV",
-    "SHARED_EPS_INV",
     "EPS_P_FACTOR",
+    "SHARED_EPS_INV",
     "backlash_inverse_command",
     "backlash_inverse_step",
     "hysteresis_inverse",

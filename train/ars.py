@@ -114,7 +114,9 @@ def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None
 def _check_real(name: str, value: Any, low: float, high: float) -> None:
     ok = isinstance(value, (int, float)) and not isinstance(value, bool)
     if not (ok and math.isfinite(value) and low < value <= high):
-        raise ValueError(f"ArsConfig.{name}: a number in ({low:g}, {high:g}], got {value!r}")
+        raise ValueError(
+            f"ArsConfig.{name}: a number in ({low:g}, {high:g}], got {value!r}"
+        )
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -204,8 +206,10 @@ class ArsConfig:
         if not isinstance(self.normalize, bool):
             raise ValueError(f"ArsConfig.normalize: a bool, got {self.normalize!r}")
         feats = tuple(self.features)
-        if not feats or any(f not in FEATURES for f in feats) or len(set(feats)) != len(
-            feats
+        if (
+            not feats
+            or any(f not in FEATURES for f in feats)
+            or len(set(feats)) != len(feats)
         ):
             raise ValueError(f"ArsConfig.features: distinct names of {FEATURES}")
         object.__setattr__(self, "features", feats)
@@ -314,7 +318,10 @@ class Runner:
     def _stepper(self, n: int) -> tuple[Any, Any]:
         if n not in self._steppers:
             st = learner_view(BatchedCore(self.scenario, n), self.options)
-            self._steppers[n] = (st, self.policy_input.bind(entries_of(st), self.scenario))
+            self._steppers[n] = (
+                st,
+                self.policy_input.bind(entries_of(st), self.scenario),
+            )
         return self._steppers[n]
 
     def run(
@@ -509,7 +516,8 @@ def _parse_sets(items: Sequence[str]) -> dict[str, Any]:
         key, sep, text = item.partition("=")
         if not sep or key not in known:
             raise ValueError(
-                f"--set {item!r}: KEY=VALUE with KEY in {sorted(known)} (masenv train ars)"
+                f"--set {item!r}: KEY=VALUE with KEY in {sorted(known)} "
+                "(masenv train ars)"
             )
         try:
             value = json.loads(text)
@@ -524,7 +532,11 @@ def config_from_args(args: argparse.Namespace) -> ArsConfig:
     if getattr(args, "timesteps", None) is not None:
         raise ValueError("masenv train ars: the budget is --set iterations=N")
     kw = _parse_sets(getattr(args, "set", []) or [])
-    for name, attr in (("scenario", "scenario"), ("seed", "seed"), ("horizon", "horizon")):
+    for name, attr in (
+        ("scenario", "scenario"),
+        ("seed", "seed"),
+        ("horizon", "horizon"),
+    ):
         value = getattr(args, attr, None)
         if value is not None:
             kw[name] = value

@@ -34,7 +34,8 @@ def test_ars_improves_the_small_task_cost(small_run) -> None:
     """From the zero policy (no command) the validation cost falls by at least 0.5,
     i.e. the geometric-mean RMS shrinks by e^0.5 = 1.6x or more."""
     hist = small_run.history
-    assert hist[0]["iteration"] == 0 and hist[-1]["iteration"] == 12
+    assert hist[0]["iteration"] == 0
+    assert hist[-1]["iteration"] == 12
     start, best = hist[0]["cost"], min(h["cost"] for h in hist)
     assert best <= start - 0.5, [h["cost"] for h in hist]
     assert small_run.policy.info["validation"]["cost"] == best
@@ -57,7 +58,8 @@ def test_bundle_round_trip_acts_identically(small_run, tmp_path) -> None:
     back = load_policy(path)
     assert isinstance(back, LinearPolicy)
     assert np.array_equal(back.weights, pol.weights)
-    assert back.options == pol.options and back.policy_input == pol.policy_input
+    assert back.options == pol.options
+    assert back.policy_input == pol.policy_input
     rng = np.random.default_rng(3)
     obs = rng.normal(size=(2, 5, pol.policy_input.size))
     start = pol.policy_input.offset("kind")
@@ -76,8 +78,10 @@ def test_linear_actions_against_a_loop() -> None:
     rng = np.random.default_rng(0)
     x, w = rng.normal(size=(3, 4)), rng.normal(size=(3, 1, 5))
     mu, sd = rng.normal(size=(3, 4)), rng.uniform(0.5, 2, (3, 4))
-    want = [np.clip(w[i, 0, :4] @ ((x[i] - mu[i]) / sd[i]) + w[i, 0, 4], -1, 1)
-            for i in range(3)]
+    want = [
+        np.clip(w[i, 0, :4] @ ((x[i] - mu[i]) / sd[i]) + w[i, 0, 4], -1, 1)
+        for i in range(3)
+    ]
     np.testing.assert_allclose(linear_actions(x, w, mu, sd)[:, 0], want)
 
 
@@ -102,6 +106,7 @@ def test_bench_loads_and_runs_the_ars_row(small_run, tmp_path) -> None:
         figures=False,
     )
     doc, rolls = benchmark.run(cfg)
+    assert set(doc["controllers"]) == {"ars"}
     assert rolls["ars"].y.shape == (1, 1001, 5)
     # the bench's rollout is the policy's own learned rollout
     ro = rollout_learned(small_run.policy, "default", [0], horizon=2.0)
@@ -110,10 +115,16 @@ def test_bench_loads_and_runs_the_ars_row(small_run, tmp_path) -> None:
 
 @pytest.mark.parametrize(
     ("field", "value"),
-    [("top", 5), ("iterations", 0), ("noise", 0.0), ("features", ("bogus",)),
-     ("val_seeds", (1000,)), ("inverse_dead_band", 0.0), ("scenario", "nope")],
+    [
+        ("top", 5),
+        ("iterations", 0),
+        ("noise", 0.0),
+        ("features", ("bogus",)),
+        ("val_seeds", (1000,)),
+        ("inverse_dead_band", 0.0),
+        ("scenario", "nope"),
+    ],
 )
 def test_config_rejects_bad_values_by_name(field: str, value: object) -> None:
-    name = "inverse_dead_band" if field == "inverse_dead_band" else field
-    with pytest.raises(ValueError, match=name):
-        ArsConfig(directions=4, **{field: value})
+    with pytest.raises(ValueError, match=field):
+        ArsConfig(**{"directions": 4, "top": 2, field: value})

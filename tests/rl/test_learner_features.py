@@ -46,7 +46,9 @@ def _reference(raw: np.ndarray, acts: np.ndarray, layout: ObsLayout, h: float):
         den = den + a
     integ = np.zeros_like(xi)
     for t in range(1, len(xi)):
-        integ[t] = np.clip(integ[t - 1] + h * xi[t], -OPTS.xi_int_clip, OPTS.xi_int_clip)
+        integ[t] = np.clip(
+            integ[t - 1] + h * xi[t], -OPTS.xi_int_clip, OPTS.xi_int_clip
+        )
     v_star = np.where(den > 0, num / np.where(den > 0, den, 1.0), 0.0)
     y_acc = _lowpass_diff(_lowpass_diff(y, h, OPTS.rate_tau), h, OPTS.acc_tau)
     a_star = _lowpass_diff(v_star, h, OPTS.acc_tau)
