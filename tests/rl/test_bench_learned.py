@@ -12,9 +12,10 @@ from train import benchmark
 
 @pytest.mark.parametrize("scenario", ["default", "backlash-mismatch"])
 def test_shipped_models_exist_and_are_small(scenario: str) -> None:
-    # ppo and ppo-residual ship for both; the sac and mappo rows exist (LEARNED)
-    # but no sac or mappo model ships (issue 10: the best scratch learner is PPO)
-    shipped = {"ppo", "ppo-residual"}
+    # ppo and ppo-residual ship for both, the linear ARS policy for default; the
+    # sac and mappo rows exist (LEARNED) but no sac or mappo model ships (the best
+    # scratch network learner is PPO)
+    shipped = {"ppo", "ppo-residual"} | ({"ars"} if scenario == "default" else set())
     assert set(benchmark.available_learned(scenario)) == shipped
     for kind in benchmark.available_learned(scenario):
         path = benchmark.policy_path(scenario, kind)
