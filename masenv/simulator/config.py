@@ -522,13 +522,15 @@ class ActuatorConfig:
             self, o, "pi_thresholds", POSITIVE_MAGNITUDE, max_len=MAX_PI_OPERATORS
         )
         _set_real(self, o, "pi_center", MAGNITUDE)
+        # The compiler packs the play operators of every agent whatever its kind,
+        # so the pairing of weights and thresholds is checked for every kind.
+        if len(weights) != len(thresholds):
+            raise _fail(
+                o,
+                "pi_weights",
+                f"length {len(weights)} != len(pi_thresholds) {len(thresholds)}",
+            )
         if self.kind == "pi":
-            if len(weights) != len(thresholds):
-                raise _fail(
-                    o,
-                    "pi_weights",
-                    f"length {len(weights)} != len(pi_thresholds) {len(thresholds)}",
-                )
             if not weights:
                 raise _fail(
                     o, "pi_weights", f"need 1..{MAX_PI_OPERATORS} play operators"

@@ -261,6 +261,15 @@ def test_history_rings_are_bounded_before_allocation() -> None:
         many.replace(sim=sim)
 
 
+@pytest.mark.parametrize("kind", ["backlash", "pi", "hysteresis"])
+def test_pi_operator_lengths_must_pair_for_every_kind(kind: str) -> None:
+    thresholds = (0.05, 0.10, 0.15, 0.20, 0.25, 0.30)
+    with pytest.raises(ValueError, match=r"ActuatorConfig\.pi_weights: length 5"):
+        ActuatorConfig(kind=kind, pi_thresholds=thresholds)
+    with pytest.raises(ValueError, match=r"ActuatorConfig\.pi_weights: length 6"):
+        ActuatorConfig(kind=kind, pi_weights=(0.1,) * 6)
+
+
 def test_hysteresis_needs_c_above_b1() -> None:
     with pytest.raises(ValueError, match=r"ActuatorConfig\.hyst_b1: must be < hyst_c"):
         ActuatorConfig(kind="hysteresis", hyst_c=0.3, hyst_b1=0.345)
