@@ -69,7 +69,7 @@ from masenv.simulator.config import Scenario, apply_overrides
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.layout import StateLayout
 
-__all__ = ["DEFAULT_GROUP", "ConsensusTorchRLEnv", "per_env_seeds"]
+__all__ = ["DEFAULT_GROUP", "ConsensusTorchRLEnv", "check_device", "per_env_seeds"]
 
 #: Group name of the agents (TorchRL's ``PettingZooWrapper`` default for
 #: ``follower_0 ... follower_{N-1}``).
@@ -80,6 +80,45 @@ def per_env_seeds(seed: int, num_envs: int) -> list[int]:
     """B distinct seeds in ``[0, 2**63)`` derived from one (``SeedSequence``)."""
     state = np.random.SeedSequence(seed).generate_state(num_envs, dtype=np.uint64)
     return [int(s >> np.uint64(1)) for s in state]
+
+
+def check_device(device: Any) -> torch.device:
+    """``device`` as a :class:`torch.device` this machine can hold tensors on.
+
+    Raises
+    ------
+    TypeError
+        If ``device`` is not a string or a :class:`torch.device`.
+    ValueError
+        Naming ``device`` if torch does not know it or cannot use it here (e.g.
+        ``"cuda"`` on a CPU-only machine or build).
+    """
+    if not isinstance(device, (str, torch.device)):
+        raise TypeError(
+            f"device: expected a string or torch.device, got {type(device).__name__}"
+        )
+    try:
+        dev = torch.device(device)
+        torch.empty(0, device=dev)
+    except (RuntimeError, AssertionError, ValueError) as err:
+        raise ValueError(
+            f"device: {str(device)!r} is not usable on this machine ({err})"
+        ) from None
+    return dev
+
+
+def _action_to_numpy(action: Any, field: str) -> np.ndarray:
+    """A real action tensor as a numpy array (half precisions widened exactly)."""
+    if not isinstance(action, torch.Tensor):
+        raise TypeError(
+            f"{field}: expected a torch.Tensor, got {type(action).__name__}"
+        )
+    if action.dtype in (torch.bfloat16, torch.float16):
+        # numpy has no bfloat16; float32 holds every half-precision value exactly
+        action = action.to(torch.float32)
+    elif action.is_complex() or action.dtype == torch.bool:
+        raise TypeError(f"{field}: expected real numbers, got {action.dtype}")
+    return action.detach().cpu().numpy()
 
 
 class ConsensusTorchRLEnv(EnvBase):
@@ -100,7 +139,9 @@ class ConsensusTorchRLEnv(EnvBase):
     threads : int, default 1
         Numba threads of the core (results bit-identical for any value).
     device : str or torch.device, default "cpu"
-        Device of the returned tensors (the simulation runs on the CPU).
+        Device of the returned tensors (the simulation runs on the CPU); checked
+        first (see :func:`check_device`). Actions may be any real dtype: half
+        precisions (``bfloat16``, ``float16``) are widened exactly to float32.
     **overrides
         Fields of the scenario's ``sim``/``reward``/``comm``/``leader`` sections.
 
@@ -134,6 +175,7 @@ class ConsensusTorchRLEnv(EnvBase):
             raise TypeError(
                 f"scenario must be a name or a Scenario, got {type(scn).__name__}"
             )
+        device = check_device(device)
         scn = apply_overrides(scn, overrides)
         super().__init__(device=device, batch_size=torch.Size([num_envs]))
         self.scenario = scn
@@ -269,16 +311,35 @@ class ConsensusTorchRLEnv(EnvBase):
 
     # ------------------------------------------------------------ reset/step
     def _reset_mask(self, tensordict: TensorDictBase | None) -> np.ndarray:
-        b = self.num_envs
+        """The envs a reset concerns, validated before anything changes.
+
+        A ``_reset`` entry must be a boolean tensor with one flag per env (shape
+        ``(B,)`` or ``(B, 1)``); a group-level ``(group, "_reset")`` one flag per
+        agent (``(B, N)`` or ``(B, N, 1)``), an env being reset if any of its agents
+        is. Anything else (a float or integer mask, another shape) is refused.
+        """
+        b, n = self.num_envs, self.n_agents
         if tensordict is None:
             return np.ones(b, dtype=bool)
-        mask = tensordict.get("_reset", None)
+        key: Any = "_reset"
+        mask = tensordict.get(key, None)
+        shapes: tuple[tuple[int, ...], ...] = ((b,), (b, 1))
         if mask is None:
-            mask = tensordict.get((self.group, "_reset"), None)
+            key = (self.group, "_reset")
+            mask = tensordict.get(key, None)
+            shapes = ((b, n), (b, n, 1))
             if mask is None:
                 return np.ones(b, dtype=bool)
-            return mask.reshape(b, -1).any(dim=-1).cpu().numpy()
-        return mask.reshape(b).cpu().numpy().astype(bool)
+        field = key if isinstance(key, str) else ".".join(key)
+        if not isinstance(mask, torch.Tensor) or mask.dtype != torch.bool:
+            what = mask.dtype if isinstance(mask, torch.Tensor) else type(mask)
+            raise TypeError(f"{field}: expected a torch.bool tensor, got {what}")
+        if tuple(mask.shape) not in shapes:
+            raise ValueError(
+                f"{field}: expected shape {' or '.join(map(str, shapes))}, "
+                f"got {tuple(mask.shape)}"
+            )
+        return mask.reshape(b, -1).any(dim=-1).cpu().numpy()
 
     def _reset(
         self, tensordict: TensorDictBase | None = None, **kwargs: Any
@@ -305,7 +366,7 @@ class ConsensusTorchRLEnv(EnvBase):
         b, n, a = self.num_envs, self.n_agents, self.core.action_dim
         action = tensordict.get((self.group, "action"))
         arr = V.check_action_array(
-            action.detach().cpu().numpy(),
+            _action_to_numpy(action, f"{self.group}.action"),
             (b, n, a),
             f"{self.group}.action",
             self._row_name,

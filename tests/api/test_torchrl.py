@@ -278,3 +278,70 @@ def test_batched_env_under_a_torchrl_collector() -> None:
         dones.append(int(batch["next", "done"].sum()))
     collector.shutdown()
     assert dones == [4, 8]  # steps 20 | 40 and 60 of every env end an episode
+
+
+def _stepped(env: ConsensusTorchRLEnv, steps: int) -> Any:
+    """Reset every env, then take ``steps`` zero-action steps; the last ``next``."""
+    td = env.reset()
+    for _ in range(steps):
+        td.set(("follower", "action"), torch.zeros(env.num_envs, 5, 1))
+        td = env.step(td)["next"]
+    return td
+
+
+NOT_BOOL = "_reset: expected a torch.bool"
+
+
+@pytest.mark.parametrize(
+    ("mask", "exc", "pattern"),
+    [
+        (
+            torch.tensor([[0.0], [0.5], [0.0]]),
+            TypeError,
+            "_reset: expected a torch.bool",
+        ),
+        (torch.tensor([0, 1, 0]), TypeError, "_reset: expected a torch.bool"),
+        (torch.ones(3, 2, dtype=torch.bool), ValueError, "_reset: expected shape"),
+        (torch.ones(3, 5, 1, dtype=torch.bool), ValueError, "_reset: expected shape"),
+    ],
+)
+def test_batched_env_rejected_reset_mask_changes_nothing(
+    mask: Any, exc: type, pattern: str
+) -> None:
+    env = ConsensusTorchRLEnv(num_envs=3, max_steps=10)
+    td = _stepped(env, 3)
+    x, steps = env.core.x.copy(), env._steps.copy()
+    with pytest.raises(exc, match=pattern):
+        env.reset(td.clone().set("_reset", mask))
+    assert np.array_equal(env.core.x, x)
+    assert steps.tolist() == [3, 3, 3]
+    assert env._steps.tolist() == [3, 3, 3]
+
+
+HALF_AND_FULL = (torch.float32, torch.bfloat16, torch.float16)
+
+
+def test_batched_env_half_precision_actions_equal_float32_ones() -> None:
+    envs = [ConsensusTorchRLEnv(num_envs=2, max_steps=10) for _ in range(3)]
+    act = torch.tensor([0.5, -0.25, 1.0, 0.125, -1.0]).reshape(1, 5, 1).repeat(2, 1, 1)
+    outs = []
+    for env, dtype in zip(envs, HALF_AND_FULL, strict=True):
+        env.set_seed(0)
+        td = env.reset()
+        td.set(("follower", "action"), act.to(dtype))
+        outs.append(env.step(td)["next", "follower", "observation"])
+    assert torch.equal(outs[0], outs[1])
+    assert torch.equal(outs[0], outs[2])
+    td.set(("follower", "action"), torch.zeros(2, 5, 1, dtype=torch.complex64))
+    with pytest.raises(TypeError, match=r"follower\.action: expected real numbers"):
+        envs[2].step(td)
+
+
+def test_batched_env_unusable_device_is_named() -> None:
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match=r"device: 'cuda' is not usable"):
+            ConsensusTorchRLEnv(num_envs=2, device="cuda")
+    with pytest.raises(ValueError, match=r"device: 'nonsense' is not usable"):
+        ConsensusTorchRLEnv(num_envs=2, device="nonsense")
+    with pytest.raises(TypeError, match="device: expected a string"):
+        ConsensusTorchRLEnv(num_envs=2, device=3.5)
