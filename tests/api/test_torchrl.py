@@ -289,6 +289,22 @@ def _stepped(env: ConsensusTorchRLEnv, steps: int) -> Any:
     return td
 
 
+def test_batched_env_partial_reset_keeps_the_other_envs_step_counters() -> None:
+    """Only the masked env restarts its step count: the others truncate on time."""
+    limit, before = 10, 3
+    env = ConsensusTorchRLEnv(num_envs=3, max_steps=limit)
+    td = _stepped(env, before)
+    mask = torch.tensor([[False], [True], [False]])
+    td = env.reset(td.clone().set("_reset", mask))
+    ends = {}
+    for k in range(before + 1, limit + before + 1):
+        td.set(("follower", "action"), torch.zeros(3, 5, 1))
+        td = env.step(td)["next"]
+        for e in np.flatnonzero(td["truncated"][:, 0].numpy()):
+            ends.setdefault(int(e), k)
+    assert ends == {0: limit, 2: limit, 1: limit + before}
+
+
 NOT_BOOL = "_reset: expected a torch.bool"
 
 
