@@ -435,13 +435,53 @@ def env(
 class _OrderEnforced(OrderEnforcingWrapper):
     """PettingZoo's order enforcement, with the parallel env's error before reset.
 
-    PettingZoo raises a bare ``AssertionError`` for ``step()`` before ``reset()``;
-    every other masenv entry point raises ``RuntimeError`` there, so this one does
-    too (``RuntimeError`` is what callers of either view catch).
+    PettingZoo raises a bare ``AssertionError`` for ``step()``, ``observe()``,
+    ``state()`` and ``render()`` before ``reset()`` (and an ``AttributeError`` from
+    ``last()``); every other masenv entry point raises ``RuntimeError`` there, so
+    this one does too (``RuntimeError`` is what callers of either view catch). A
+    refused ``reset()`` (e.g. ``seed=-1``) changes nothing: an env never reset
+    before still counts as not reset, and one mid-episode keeps its episode.
     """
+
+    _has_reset: bool
+    _has_updated: bool
+
+    def _require_reset(self, call: str) -> None:
+        if not self._has_reset:
+            raise RuntimeError(f"{call}() called before reset(): call reset() first")
+
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> None:
+        """Start an episode; a refused call leaves the env as it was."""
+        flags = (self._has_reset, self._has_updated)
+        try:
+            super().reset(seed=seed, options=options)
+        except BaseException:
+            self._has_reset, self._has_updated = flags
+            raise
 
     def step(self, action: Any) -> None:
         """Act for ``agent_selection``; ``RuntimeError`` before the first reset."""
-        if not self._has_reset:
-            raise RuntimeError("step() called before reset(): call reset() first")
+        self._require_reset("step")
         super().step(action)
+
+    def observe(self, agent: str) -> np.ndarray | None:
+        """Observation of ``agent``; ``RuntimeError`` before the first reset."""
+        self._require_reset("observe")
+        return super().observe(agent)
+
+    def last(self, observe: bool = True) -> Any:
+        """The selected agent's last step; ``RuntimeError`` before the first reset."""
+        self._require_reset("last")
+        return super().last(observe)
+
+    def state(self) -> np.ndarray:
+        """Global state; ``RuntimeError`` before the first reset."""
+        self._require_reset("state")
+        return super().state()
+
+    def render(self) -> Any:
+        """Render a frame; ``RuntimeError`` before the first reset."""
+        self._require_reset("render")
+        return super().render()

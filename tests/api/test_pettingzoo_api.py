@@ -649,3 +649,41 @@ def test_divergence_terminates_everyone_with_a_penalty(overrides, command) -> No
         env.step(act)
     env.reset(seed=0)  # a new episode starts cleanly
     assert not env.diverged
+
+
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda e: e.step(np.zeros(1, np.float32)),
+        lambda e: e.observe(e.possible_agents[0]),
+        lambda e: e.last(),
+        lambda e: e.state(),
+        lambda e: e.render(),
+    ],
+    ids=["step", "observe", "last", "state", "render"],
+)
+@pytest.mark.parametrize("refused_reset", [False, True])
+def test_aec_calls_before_a_successful_reset_raise_by_name(call, refused_reset) -> None:
+    """Not zeros, AttributeError or AssertionError: a RuntimeError asking for reset."""
+    aec = masenv.env()
+    if refused_reset:
+        with pytest.raises(ValueError, match="seed"):
+            aec.reset(seed=-1)
+    with pytest.raises(RuntimeError, match=r"called before reset\(\)"):
+        call(aec)
+    aec.reset(seed=0)
+    call(aec)  # usable once reset
+
+
+def test_aec_refused_reset_keeps_the_running_episode() -> None:
+    aec, twin = masenv.env(x0_std=0.05), masenv.env(x0_std=0.05)
+    for e in (aec, twin):
+        e.reset(seed=4)
+        e.step(np.full(1, 0.5, np.float32))
+    with pytest.raises(ValueError, match="seed"):
+        aec.reset(seed=-1)
+    assert aec.agent_selection == twin.agent_selection
+    for e in (aec, twin):
+        e.step(np.full(1, -0.5, np.float32))
+    assert np.array_equal(aec.state(), twin.state())
+    assert np.array_equal(aec.last()[0], twin.last()[0])
