@@ -68,6 +68,7 @@ from masenv.simulator.layout import Entry, ObsLayout
 from masenv.simulator.leader import reference
 from masenv.simulator.stepper import BatchedStepper, StepperSignals
 from masenv.simulator.types import BoolArray, FloatArray
+from masenv.simulator.validation import clip_actions
 
 __all__ = [
     "FEATURES",
@@ -90,6 +91,13 @@ MAX_REWARD_FACTOR = 1e6
 
 def _fail(name: str, problem: str) -> ValueError:
     return ValueError(f"LearnerOptions.{name}: {problem}")
+
+
+def _sequence(value: Any, name: str, what: str) -> tuple[Any, ...]:
+    """``value`` as a tuple if it is a tuple or list; else TypeError naming it."""
+    if not isinstance(value, (tuple, list)):
+        raise TypeError(f"LearnerOptions.{name}: expected {what}, got {value!r}")
+    return tuple(value)
 
 
 def _real(v: Any) -> bool:
@@ -166,7 +174,12 @@ class LearnerOptions:
         if s is not None and not (_real(s) and s > 0):
             raise _fail("command_scale", f"None or a number > 0, got {s!r}")
         pairs: tuple[tuple[Any, ...], ...] = tuple(
-            tuple(p) for p in self.command_scale_by_kind
+            _sequence(p, "command_scale_by_kind", "(kind, scale) pairs")
+            for p in _sequence(
+                self.command_scale_by_kind,
+                "command_scale_by_kind",
+                "a tuple of (kind, scale) pairs",
+            )
         )
         for p in pairs:
             if len(p) != 2 or p[0] not in AGENT_KINDS or not (_real(p[1]) and p[1] > 0):
@@ -177,7 +190,7 @@ class LearnerOptions:
         if len({p[0] for p in pairs}) != len(pairs):
             raise _fail("command_scale_by_kind", "a kind is listed twice")
         object.__setattr__(self, "command_scale_by_kind", pairs)
-        feats = tuple(self.features)
+        feats = _sequence(self.features, "features", "a tuple of feature names")
         bad = [f for f in feats if f not in FEATURES]
         if bad or len(set(feats)) != len(feats):
             raise _fail("features", f"distinct names of {FEATURES}, got {feats!r}")
@@ -386,8 +399,12 @@ class LearnerStepper(StepperSignals):
 
     Notes
     -----
-    Actions are ``(B, N, 1 + message_dim)`` in [-1, 1]: the command entry is scaled
-    by ``s_j / u_max`` (:func:`command_scales`), the message entries pass through.
+    Actions are ``(B, N, 1 + message_dim)`` in [-1, 1]: finite entries outside the
+    box are clipped to it *before* the command entry is scaled by ``s_j / u_max``
+    (:func:`command_scales`; the message entries pass through), so a command never
+    exceeds ``s_j`` in magnitude, the same clip-then-scale order as every env view
+    (they clip to the box before stepping). The rows clipped in the last
+    :meth:`step` are flagged in :attr:`last_clipped` ``(B, N)``.
     Observations are the raw ones followed by the feature blocks
     (:meth:`entries`). The reward is ``reward_scale * r_j - abs_error_weight *
     |y_j - y_r|`` (true outputs: a training signal, never a policy input); the
@@ -428,6 +445,8 @@ class LearnerStepper(StepperSignals):
         self._hist = np.zeros((b, n, options.xi_history))
         self._out = np.zeros((b, n, self._size), dtype=np.float32)
         self._all = np.arange(b, dtype=np.int64)
+        #: Per (env, agent): whether the last step's action was clipped to the box.
+        self.last_clipped = np.zeros((b, n), dtype=bool)
 
     # ------------------------------------------------------------ layout
     def _extras(self) -> list[Entry]:
@@ -503,10 +522,13 @@ class LearnerStepper(StepperSignals):
         return self._out.copy()
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, FloatArray, BoolArray]:
-        """Scale the commands, step, append the features, shape the reward."""
-        acts = np.array(actions, dtype=np.float64)
+        """Clip to the box, scale the commands, step, append the features, shape
+        the reward."""
+        # a copy (scaled in place below), clipped to the box first
+        acts, clipped = clip_actions(np.array(actions, dtype=np.float64))
         acts[..., 0] *= self._scale
         obs, rew, diverged = self.stepper.step(acts)
+        self.last_clipped = np.broadcast_to(clipped, self.last_clipped.shape).copy()
         self._features(np.asarray(obs, dtype=np.float32), self._all, True)
         out = self._out.copy()
         opt = self.options

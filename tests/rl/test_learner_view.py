@@ -108,6 +108,45 @@ def test_command_scale_maps_a_full_action_to_the_scale() -> None:
         command_scales(LearnerOptions(command_scale=60.0), scn)
 
 
+def test_actions_are_clipped_to_the_box_before_the_command_scale() -> None:
+    """An action of 10 at scale 2 commands u = 2 (flagged), never u = 20."""
+    scn = short_scenario("default", 1.0)
+    view = LearnerStepper(BatchedCore(scn, 2), LearnerOptions(command_scale=2.0))
+    view.reset([0, 1])
+    acts = np.zeros((2, scn.size, 1))
+    acts[0, 1, 0], acts[1, 3, 0] = 10.0, -3.0
+    given = acts.copy()
+    view.step(acts)
+    np.testing.assert_array_equal(acts, given)  # the caller's array is untouched
+    want_u = np.zeros((2, scn.size))
+    want_u[0, 1], want_u[1, 3] = 2.0, -2.0
+    np.testing.assert_allclose(view.u, want_u)
+    assert view.last_clipped.tolist() == [
+        [j == 1 for j in range(scn.size)],
+        [j == 3 for j in range(scn.size)],
+    ]
+    view.step(np.zeros_like(acts))
+    assert not view.last_clipped.any()
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("features", None),
+        ("features", "xi"),
+        ("features", 3),
+        ("command_scale_by_kind", None),
+        ("command_scale_by_kind", (3,)),
+        ("command_scale_by_kind", "quad"),
+    ],
+)
+def test_options_of_the_wrong_type_raise_type_errors_naming_the_field(
+    field, value
+) -> None:
+    with pytest.raises(TypeError, match=f"LearnerOptions.{field}: expected"):
+        LearnerOptions(**{field: value})
+
+
 def test_identity_options_are_the_raw_env() -> None:
     scn = short_scenario("default", 1.0, x0_std=0.1)
     assert LearnerOptions().is_identity
