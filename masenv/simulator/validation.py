@@ -65,16 +65,25 @@ def real_array(value: Any, field: str) -> FloatArray:
         raise TypeError(f"{field}: masked arrays are not accepted")
     if isinstance(value, (str, bytes)):
         raise TypeError(f"{field}: expected real numbers, got {type(value).__name__}")
-    arr = np.asarray(value)
+    try:
+        arr = np.asarray(value)
+    except OverflowError:  # e.g. a list mixing huge ints and floats
+        arr = np.asarray(value, dtype=object)
     kind = arr.dtype.kind
     if kind == "O":
+        # element by element: numpy would turn None into NaN and fail on huge ints
+        for v in arr.flat:
+            if isinstance(v, (bool, np.bool_)) or not isinstance(v, numbers.Real):
+                raise TypeError(
+                    f"{field}: expected real numbers, got an object array holding "
+                    f"{type(v).__name__}"
+                )
         try:
-            arr = np.asarray(value, dtype=np.float64)
-        except (TypeError, ValueError):
-            raise TypeError(
-                f"{field}: expected real numbers, got an object array"
+            return np.asarray(arr, dtype=np.float64)
+        except OverflowError:
+            raise ValueError(
+                f"{field}: a number too large for float64 (finite values only)"
             ) from None
-        return arr
     if kind not in "iuf":
         what = {"b": "booleans", "c": "complex numbers", "U": "strings", "S": "bytes"}
         raise TypeError(
@@ -190,7 +199,7 @@ def check_action_dict(
     if plain:
         try:
             arr = np.array(values, dtype=np.float64)
-        except ValueError:  # ragged: checked agent by agent below
+        except (ValueError, OverflowError):  # ragged or a huge int: checked below
             arr = None
         if arr is not None:
             if arr.shape == (n,) and dim == 1:

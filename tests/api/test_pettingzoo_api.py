@@ -351,6 +351,8 @@ NOT_REAL = [
     (True, "booleans"),
     (np.array([True]), "booleans"),
     ([object()], "object"),
+    (np.array([None], dtype=object), "NoneType"),  # numpy would make it NaN
+    (np.array([0.5, None], dtype=object)[1:], "NoneType"),
 ]
 
 
@@ -360,6 +362,9 @@ NOT_REAL = [
         (_nan, ValueError, r"follower_2.*NaN"),
         (_inf, ValueError, r"follower_2.*inf"),
         (_shape, ValueError, r"follower_1.*shape"),
+        (_setter("follower_2", 10**400), ValueError, r"follower_2.*too large"),
+        (_setter("follower_2", [10**400]), ValueError, r"follower_2.*too large"),
+        (_setter("follower_2", [0.5, 10**400]), ValueError, r"follower_2.*too large"),
         (_missing, ValueError, r"missing agents \['follower_3'\]"),
         (_extra, ValueError, r"unknown agents \['follower_99'\]"),
         (_not_a_dict, TypeError, r"dict"),
