@@ -45,7 +45,9 @@ Conventions
   phases and do not depend on that origin.
 * Columns that contain a non-finite sample inside the window (a diverged run) give
   ``nan`` for the fit-based metrics instead of raising; the moment-based metrics
-  propagate ``nan``/``inf`` as numpy does.
+  propagate ``nan``/``inf`` as numpy does (a square or sum beyond the float64
+  range is ``inf``), silently: no public function here emits numpy's overflow or
+  invalid-value ``RuntimeWarning`` (a diverged run is data, not an accident).
 
 All functions raise :class:`ValueError` naming the offending argument on wrong
 shapes, empty or too-short windows and non-uniform or non-increasing ``t``.
@@ -53,7 +55,10 @@ shapes, empty or too-short windows and non-uniform or non-increasing ``t``.
 
 from __future__ import annotations
 
+import functools
 import math
+from collections.abc import Callable
+from typing import ParamSpec, TypeVar
 
 import numpy as np
 import numpy.typing as npt
@@ -115,6 +120,21 @@ _WINDOW_LEN = 2
 _MATRIX_NDIM = 2
 #: Samples per period at the Nyquist frequency.
 _NYQUIST_SAMPLES = 2.0
+
+
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
+
+
+def _quiet(func: Callable[_P, _R]) -> Callable[_P, _R]:
+    """Run ``func`` without numpy's floating-point warnings (results unchanged)."""
+
+    @functools.wraps(func)
+    def run(*args: _P.args, **kwargs: _P.kwargs) -> _R:
+        with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+            return func(*args, **kwargs)
+
+    return run
 
 
 # --------------------------------------------------------------------------------
@@ -226,6 +246,7 @@ def _check_omegas(omegas: npt.ArrayLike, name: str) -> FloatArray:
 # --------------------------------------------------------------------------------
 
 
+@_quiet
 def wrap_deg(angle: npt.ArrayLike) -> FloatArray:
     r"""Wrap angles in degrees to the half-open interval (-180, 180].
 
@@ -365,6 +386,7 @@ def default_window(t: npt.ArrayLike, fraction: float = STEADY_STATE_FRACTION) ->
     return (t_end - fraction * (t_end - t0), t_end)
 
 
+@_quiet
 def rms(e: npt.ArrayLike, t: npt.ArrayLike, window: Window) -> FloatArray:
     r"""Root mean square over the window samples, per agent.
 
@@ -392,6 +414,7 @@ def rms(e: npt.ArrayLike, t: npt.ArrayLike, window: Window) -> FloatArray:
     return _squeeze(np.sqrt(np.mean(xw**2, axis=0)), was_1d)
 
 
+@_quiet
 def iae(e: npt.ArrayLike, t: npt.ArrayLike, window: Window | None = None) -> FloatArray:
     r"""Integral of the absolute error (trapezoid rule), per agent.
 
@@ -419,6 +442,7 @@ def iae(e: npt.ArrayLike, t: npt.ArrayLike, window: Window | None = None) -> Flo
     return _squeeze(_trapezoid(np.abs(x[sl]), tt[sl]), was_1d)
 
 
+@_quiet
 def max_abs(e: npt.ArrayLike, t: npt.ArrayLike, window: Window) -> FloatArray:
     r"""Maximum absolute value over the window, per agent.
 
@@ -446,6 +470,7 @@ def max_abs(e: npt.ArrayLike, t: npt.ArrayLike, window: Window) -> FloatArray:
     return _squeeze(np.max(np.abs(xw), axis=0), was_1d)
 
 
+@_quiet
 def consensus_disagreement(
     y: npt.ArrayLike, t: npt.ArrayLike, window: Window
 ) -> dict[str, float]:
@@ -491,6 +516,7 @@ def consensus_disagreement(
 # --------------------------------------------------------------------------------
 
 
+@_quiet
 def sinusoid_fit(
     x: npt.ArrayLike, t: npt.ArrayLike, omega: float, window: Window
 ) -> tuple[FloatArray, FloatArray, FloatArray]:
@@ -533,6 +559,7 @@ def sinusoid_fit(
     )
 
 
+@_quiet
 def multisine_fit(
     x: npt.ArrayLike, t: npt.ArrayLike, omegas: npt.ArrayLike, window: Window
 ) -> tuple[FloatArray, FloatArray]:
@@ -590,6 +617,7 @@ def _ref_and_follower_fits(
     return amp_y, th_y, amp_r, th_r, was_1d
 
 
+@_quiet
 def phase_lag_deg(
     y: npt.ArrayLike,
     y_ref: npt.ArrayLike,
@@ -633,6 +661,7 @@ def phase_lag_deg(
     return _squeeze(_lag_from_phases(th_y[0], th_r[0]), was_1d)
 
 
+@_quiet
 def phase_lag_multisine_deg(
     y: npt.ArrayLike,
     y_ref: npt.ArrayLike,
@@ -672,6 +701,7 @@ def phase_lag_multisine_deg(
     return _squeeze(_lag_from_phases(th_y, th_r).T, was_1d)
 
 
+@_quiet
 def amplitude_ratio_multisine(
     y: npt.ArrayLike,
     y_ref: npt.ArrayLike,
@@ -712,6 +742,7 @@ def amplitude_ratio_multisine(
     return _squeeze(ratio.T, was_1d)
 
 
+@_quiet
 def amplitude_ratio(
     y: npt.ArrayLike,
     y_ref: npt.ArrayLike,
@@ -753,6 +784,7 @@ def amplitude_ratio(
     return _squeeze(ratio, was_1d)
 
 
+@_quiet
 def phase_lag_xcorr_deg(
     y: npt.ArrayLike,
     y_ref: npt.ArrayLike,
@@ -862,6 +894,7 @@ def phase_lag_xcorr_deg(
 # --------------------------------------------------------------------------------
 
 
+@_quiet
 def u_rms(u: npt.ArrayLike, t: npt.ArrayLike, window: Window) -> FloatArray:
     r"""RMS of the command over the window, per agent.
 
@@ -889,6 +922,7 @@ def u_rms(u: npt.ArrayLike, t: npt.ArrayLike, window: Window) -> FloatArray:
     return _squeeze(np.sqrt(np.mean(xw**2, axis=0)), was_1d)
 
 
+@_quiet
 def total_variation(u: npt.ArrayLike, t: npt.ArrayLike, window: Window) -> FloatArray:
     r"""Total variation of the command over the window samples (chattering).
 
@@ -919,6 +953,7 @@ def total_variation(u: npt.ArrayLike, t: npt.ArrayLike, window: Window) -> Float
     return _squeeze(np.sum(np.abs(np.diff(xw, axis=0)), axis=0), was_1d)
 
 
+@_quiet
 def sat_fraction(
     u: npt.ArrayLike,
     u_max: float | npt.ArrayLike,
@@ -972,6 +1007,7 @@ def sat_fraction(
 # --------------------------------------------------------------------------------
 
 
+@_quiet
 def improvement(m_a: npt.ArrayLike, m_b: npt.ArrayLike) -> FloatArray:
     r"""Relative improvement of metric ``m_a`` (proposed) over ``m_b`` (baseline).
 
@@ -1023,6 +1059,7 @@ def component_key(metric: str, omega: float) -> str:
     return f"{metric}@{omega:g}"
 
 
+@_quiet
 def summarize(
     t: npt.ArrayLike,
     y: npt.ArrayLike,

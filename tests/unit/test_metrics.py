@@ -622,3 +622,37 @@ def test_window_edge_round_off_includes_boundary_sample() -> None:
     e[7] = 10.0
     assert float(metrics.max_abs(e, t, (0.0, 0.7))) == 10.0
     assert float(metrics.max_abs(e, t, (0.75, 1.0))) == 0.0
+
+
+def _huge_signals(n: int) -> list[FloatArray]:
+    """Signals whose squares, differences or sums leave the float64 range."""
+    with np.errstate(all="ignore"):
+        spread = np.linspace(1e308, -1e308, n)  # [nan, -inf, ..., -1e308]
+    alternating = np.where(np.arange(n) % 2, 1e308, -1e308)
+    return [spread, alternating, np.full(n, 1e308)]
+
+
+@pytest.mark.filterwarnings("error")
+@pytest.mark.parametrize("case", range(3))
+def test_metrics_of_out_of_range_signals_warn_nothing(case: int) -> None:
+    """Overflow and NaN propagate as values (inf/nan), never as RuntimeWarnings."""
+    n = 41
+    t = np.linspace(0.0, 4.0, n)
+    x = _huge_signals(n)[case]
+    ref = np.sin(t)
+    win = metrics.default_window(t, 1.0)
+    two = np.stack([x, -x], axis=1)
+    assert np.isinf(metrics.rms(np.full(n, 1e308), t, win))
+    assert np.isinf(metrics.total_variation(_huge_signals(n)[1], t, win))
+    for value in (
+        metrics.rms(x, t, win),
+        metrics.u_rms(x, t, win),
+        metrics.iae(x, t, win),
+        metrics.total_variation(x, t, win),
+        metrics.wrap_deg(x),
+        metrics.improvement(x, x[::-1]),
+        metrics.amplitude_ratio_multisine(x, ref, t, [1.0, 2.0], win),
+        *metrics.consensus_disagreement(two, t, win).values(),
+        *metrics.summarize(t, two, ref, two, 50.0, 1.0).values(),
+    ):
+        assert np.asarray(value).dtype.kind == "f"
