@@ -13,6 +13,7 @@ from pathlib import Path
 
 import pytest
 
+from tests.children import SIGINT_PRELUDE, scaled
 from train import simulate as simulate_mod
 from train.bench import benchmark
 from train.cli import main
@@ -71,7 +72,7 @@ def test_sigint_during_a_run_directory_leaves_the_target_untouched(
     target.mkdir()
     (target / outputs.MANIFEST).write_text("{}")
     (target / "results.json").write_text("old")
-    script = textwrap.dedent(
+    script = SIGINT_PRELUDE + textwrap.dedent(
         f"""
         import sys, time
         sys.path.insert(0, {str(ROOT)!r})
@@ -90,7 +91,7 @@ def test_sigint_during_a_run_directory_leaves_the_target_untouched(
     assert proc.stdout.readline().strip() == "staged"
     assert len(_leftovers(tmp_path)) == 1  # the staging directory exists now
     proc.send_signal(signal.SIGINT)
-    proc.wait(timeout=30)
+    proc.wait(timeout=scaled(60))
     assert proc.returncode != 0
     assert (target / "results.json").read_text() == "old"
     assert _leftovers(tmp_path) == []

@@ -16,6 +16,7 @@ import pytest
 
 from masenv.simulator.config import NoiseBand, Scenario
 from masenv.simulator.core import BatchedCore
+from tests.children import scaled
 from tests.physics.conftest import Trace, get, run_core, with_comm, with_sim
 
 SEEDS = [3, 14, 15, 92]
@@ -172,7 +173,7 @@ def test_trajectory_hash_is_identical_across_processes() -> None:
         [sys.executable, "-c", _CHILD.format(root=str(ROOT))],
         capture_output=True,
         text=True,
-        timeout=120,
+        timeout=scaled(120),
         cwd=ROOT,
         check=True,
     )

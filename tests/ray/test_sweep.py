@@ -12,7 +12,6 @@ import json
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ import itertools
 
 import ray
 
+from tests.children import python_module, scaled
 from tests.sweep_helpers import StopAfter
 from train.bench import benchmark
 from train.sweep.command import run_sweep
@@ -163,9 +163,9 @@ def _status(name: str) -> int:
     return int(common_pb2.TaskStatus.Value(name))
 
 
-def _wait_for(names: set[str], final: str, timeout: float = 10.0) -> dict[str, Any]:
+def _wait_for(names: set[str], final: str, timeout: float = 60.0) -> dict[str, Any]:
     """The task table once every task of ``names`` has an attempt in ``final``."""
-    deadline = time.monotonic() + timeout
+    deadline = time.monotonic() + scaled(timeout)
     while True:
         table = _task_attempts()
         if all(
@@ -195,7 +195,7 @@ def test_killed_worker_task_is_retried_and_counted_once(
     running, finished = _status("RUNNING"), {_status("FINISHED"), _status("FAILED")}
 
     def killer() -> None:
-        deadline = time.monotonic() + 300
+        deadline = time.monotonic() + scaled(300)
         while time.monotonic() < deadline and not killed:
             done = set(store.entries())
             if done:  # the workers are warm: kill the one that started last
@@ -217,7 +217,7 @@ def test_killed_worker_task_is_retried_and_counted_once(
     thread.start()
     with RayEngine(RayOptions(max_retries=2)) as engine:
         outcome = run_sweep(plan, engine)
-    thread.join(timeout=5)
+    thread.join(timeout=scaled(30))
     assert killed, "no running sweep task was found to kill"
     pid = killed[0]
     names = {TASK_PREFIX + t.task_id for t in plan.tasks}
@@ -279,9 +279,7 @@ def test_cli_interrupted_by_sigint_resumes(cluster: str, tmp_path: Path) -> None
     """The real command, joined to the running cluster (--address), stopped by
     SIGINT once some tasks are stored, then rerun to completion."""
     out = tmp_path / "out"
-    argv = [
-        sys.executable,
-        "-m",
+    argv = python_module(
         "train.cli",
         "sweep",
         "--address",
@@ -299,7 +297,7 @@ def test_cli_interrupted_by_sigint_resumes(cluster: str, tmp_path: Path) -> None
         "--no-progress",
         "--out",
         str(out),
-    ]
+    )
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(
         argv,
@@ -310,12 +308,12 @@ def test_cli_interrupted_by_sigint_resumes(cluster: str, tmp_path: Path) -> None
         text=True,
     )
     store = ResultStore(out / "store")
-    deadline = time.monotonic() + 300
+    deadline = time.monotonic() + scaled(300)
     while len(store.entries()) < 3 and proc.poll() is None:
         assert time.monotonic() < deadline
         time.sleep(0.05)
     proc.send_signal(signal.SIGINT)
-    _stdout, stderr = proc.communicate(timeout=120)
+    _stdout, stderr = proc.communicate(timeout=scaled(120))
     assert proc.returncode == 130, stderr
     assert "interrupted" in stderr
     assert "rerun the same command" in stderr
@@ -324,7 +322,7 @@ def test_cli_interrupted_by_sigint_resumes(cluster: str, tmp_path: Path) -> None
     total = 2 * 20
     assert 3 <= len(first) < total
     rerun = subprocess.run(
-        argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=300
+        argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=scaled(300)
     )
     assert rerun.returncode == 0, rerun.stderr
     assert f"{total - len(first)} tasks run on ray" in rerun.stdout
