@@ -12,6 +12,7 @@ import pytest
 from ctrl_helpers import Trace, closed_loop, design_rate
 
 import controllers
+from masenv.core import BatchedCore
 
 SEEDS = [0, 1, 2]
 BOUNDED_SCENARIOS = ["default", "no-delay", "pi-actuator", "comm-delay"]
@@ -102,3 +103,37 @@ def test_pid_is_much_worse_than_atcbaic() -> None:
     atc = closed_loop(scn, "atcbaic", [0], scn.sim.horizon).rms(half)
     pid = closed_loop(scn, "pid", [0], scn.sim.horizon).rms(half)
     assert np.all(atc < 0.5 * pid)
+
+
+def test_atcbaic_q_hat_moves_with_its_adaptation_drive_in_closed_loop() -> None:
+    """(T1.16) in the loop: q_hat rises where -eta_n u_rho > 0 and falls where < 0.
+
+    Counted on the ticks where q_hat is off its projection bounds and the drive
+    dominates the leakage to q0 tenfold; a flipped law moves it the other way.
+    """
+    scn = design_rate("default", horizon=3.0)
+    ctx = controllers.ControlContext.from_scenario(scn)
+    ctrl = controllers.make("atcbaic", ctx)
+    params = ctrl.params
+    core = BatchedCore(scn, num_envs=len(SEEDS))
+    obs = core.reset(seeds=SEEDS)
+    ctrl.reset(len(SEEDS))
+    last = np.array([nom.order - 1 for nom in ctx.nominal])
+    q0 = ctrl.q0
+    lo, hi = params.q_hat_lower * q0, params.q_hat_upper * q0
+    agree = disagree = 0
+    for _ in range(round(3.0 / ctx.dt)):
+        q_before = ctrl.view("q_hat")[:, :, 0].copy()
+        a = ctrl.act(obs)
+        q_after = ctrl.view("q_hat")[:, :, 0]
+        eta_n = np.take_along_axis(ctrl.view("eta"), last[None, :, None], 2)[..., 0]
+        drive = -eta_n * ctrl.signal("u_rho")
+        leak = params.sigma_rho * (q_before - q0)
+        inside = (q_before > lo) & (q_before < hi) & (q_after > lo) & (q_after < hi)
+        clear = inside & (np.abs(drive) > 10.0 * np.abs(leak))
+        moved = np.sign(q_after - q_before)
+        agree += int(np.sum(clear & (moved == np.sign(drive))))
+        disagree += int(np.sum(clear & (moved == -np.sign(drive))))
+        obs, _, _ = core.step(a)
+    assert agree > 1000  # the loop really adapts q_hat
+    assert disagree == 0
