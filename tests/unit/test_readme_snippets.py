@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import importlib.util
 import re
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -88,3 +89,41 @@ def test_readme_section_snippets_run(
         if '"runs/' in code:
             continue  # reads the output of a training command shown next to it
         exec(compile(_shrink(code), f"README[{section}]", "exec"), namespace)
+
+
+#: Import name -> distribution of every third-party module a README snippet imports.
+DISTRIBUTIONS = {
+    "gymnasium": "gymnasium",
+    "matplotlib": "matplotlib",
+    "numpy": "numpy",
+    "pettingzoo": "pettingzoo",
+    "ray": "ray",
+    "stable_baselines3": "stable-baselines3",
+    "supersuit": "supersuit",
+    "tensordict": "tensordict",
+    "torch": "torch",
+    "torchrl": "torchrl",
+}
+#: Extras a user installs; ``dev`` is the developers' set, not a user's.
+USER_EXTRAS = ("rl", "plot", "clients", "ray", "peers")
+#: Modules of this repository.
+OWN = ("masenv", "controllers", "agents", "train")
+
+
+def _requirement_names(specs: list[str]) -> set[str]:
+    return {re.split(r"[\[<>=!~; ]", spec, maxsplit=1)[0].lower() for spec in specs}
+
+
+def test_every_snippet_import_comes_with_the_base_install_or_a_user_extra() -> None:
+    tomllib = pytest.importorskip("tomllib")
+    project = tomllib.loads((README.parent / "pyproject.toml").read_text())["project"]
+    provided = _requirement_names(project["dependencies"])
+    for extra in USER_EXTRAS:
+        provided |= _requirement_names(project["optional-dependencies"][extra])
+    imported = set()
+    for _, _, code in BLOCKS:
+        imported |= set(re.findall(r"^\s*(?:import|from) (\w+)", code, re.M))
+    unknown = imported - set(DISTRIBUTIONS) - set(OWN) - sys.stdlib_module_names
+    assert not unknown, f"add {unknown} to DISTRIBUTIONS"
+    needed = {DISTRIBUTIONS[m] for m in imported if m in DISTRIBUTIONS}
+    assert needed <= provided, f"only in no user extra: {needed - provided}"
