@@ -17,7 +17,8 @@ Episode rules (RLlib's new API stack, multi-agent episodes):
   step limit (``truncateds[agent] = True``, ``"__all__"`` True: RLlib bootstraps
   the value there);
 * a copy whose state diverges is *terminated* (``terminateds[agent] = True`` for
-  its N agents, no bootstrap, ``infos[agent]["reason"] = "diverged"``) and leaves
+  its N agents, no bootstrap, ``infos[agent]["end_reason"] = END_DIVERGED``, the
+  code every masenv view uses, :mod:`masenv.clients.infos`) and leaves
   the episode; the other copies go on. ``"__all__"`` terminates when every copy has
   diverged.
 
@@ -45,6 +46,7 @@ from ray.rllib.env.multi_agent_env import MultiAgentEnv
 from ray.rllib.utils.typing import MultiAgentDict
 
 from masenv import scenarios
+from masenv.clients.infos import END_DIVERGED, END_HORIZON
 from masenv.simulator.config import Scenario, apply_overrides
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.stepper import BatchedStepper, as_stepper
@@ -55,12 +57,7 @@ from masenv.simulator.validation import (
     clip_actions,
 )
 
-__all__ = ["REASON_DIVERGED", "REASON_HORIZON", "RllibBatchedEnv", "agent_id"]
-
-#: ``infos[agent]["reason"]`` when the agent's copy diverged.
-REASON_DIVERGED = "diverged"
-#: ``infos[agent]["reason"]`` when the episode reached its step limit.
-REASON_HORIZON = "horizon"
+__all__ = ["RllibBatchedEnv", "agent_id"]
 
 
 def agent_id(copy: int, follower: int) -> str:
@@ -144,8 +141,9 @@ class RllibBatchedEnv(MultiAgentEnv):
     ``ValueError`` before anything changes; finite values outside the box are
     clipped). Observations are the per-agent observations of
     :class:`~masenv.simulator.layout.ObsLayout`. Per-step infos are empty except at an
-    agent's
-    last step (``reason``), to keep RLlib's per-agent bookkeeping small.
+    agent's last step (``end_reason``: :data:`~masenv.clients.infos.END_HORIZON` or
+    :data:`~masenv.clients.infos.END_DIVERGED`), to keep RLlib's per-agent
+    bookkeeping small.
     """
 
     def __init__(
@@ -297,7 +295,7 @@ class RllibBatchedEnv(MultiAgentEnv):
                     a = agent_id(c, j)
                     terminated[a] = True
                     truncated[a] = False
-                    infos[a] = {"reason": REASON_DIVERGED}
+                    infos[a] = {"end_reason": END_DIVERGED}
             self._live &= ~newly
             if self._scaler is not None:
                 self._scaler.reset(newly)
@@ -305,7 +303,7 @@ class RllibBatchedEnv(MultiAgentEnv):
         if horizon and not all_diverged:
             for a in agents:
                 if not terminated[a]:
-                    infos[a] = {"reason": REASON_HORIZON}
+                    infos[a] = {"end_reason": END_HORIZON}
         terminated["__all__"] = all_diverged
         truncated["__all__"] = horizon and not all_diverged
         if horizon or all_diverged:

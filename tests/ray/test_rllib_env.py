@@ -13,12 +13,8 @@ from ray.rllib.utils.pre_checks.env import check_multiagent_environments
 
 import masenv
 from masenv import scenarios
-from masenv.clients.rllib_env import (
-    REASON_DIVERGED,
-    REASON_HORIZON,
-    RllibBatchedEnv,
-    agent_id,
-)
+from masenv.clients.infos import END_DIVERGED, END_HORIZON
+from masenv.clients.rllib_env import RllibBatchedEnv, agent_id
 from masenv.simulator.core import BatchedCore
 
 B = 3
@@ -57,7 +53,7 @@ def test_copy_b_equals_the_pettingzoo_env_seeded_s_times_b_plus_b() -> None:
         assert not trunc["__all__"]
 
 
-def test_horizon_truncates_every_agent_with_a_reason() -> None:
+def test_horizon_truncates_every_agent_with_an_end_reason_code() -> None:
     env = RllibBatchedEnv("default", num_copies=2, max_episode_steps=3)
     env.reset(seed=0)
     rng = np.random.default_rng(1)
@@ -68,7 +64,7 @@ def test_horizon_truncates_every_agent_with_a_reason() -> None:
     assert trunc["__all__"]
     assert not term["__all__"]
     assert all(trunc[a] and not term[a] for a in env.possible_agents)
-    assert {infos[a]["reason"] for a in env.possible_agents} == {REASON_HORIZON}
+    assert all(infos[a] == {"end_reason": END_HORIZON} for a in env.possible_agents)
     assert env.agents == []
     with pytest.raises(RuntimeError, match="reset"):
         env.step({})
@@ -110,7 +106,7 @@ def test_a_diverged_copy_terminates_alone_and_leaves_the_episode() -> None:
     for j in range(n):
         assert term[agent_id(1, j)]
         assert not trunc[agent_id(1, j)]
-        assert infos[agent_id(1, j)]["reason"] == REASON_DIVERGED
+        assert infos[agent_id(1, j)] == {"end_reason": END_DIVERGED}
         assert not term[agent_id(0, j)]
         assert not term[agent_id(2, j)]
     assert not term["__all__"]
