@@ -361,3 +361,36 @@ def test_batched_env_unusable_device_is_named() -> None:
         ConsensusTorchRLEnv(num_envs=2, device="nonsense")
     with pytest.raises(TypeError, match="device: expected a string"):
         ConsensusTorchRLEnv(num_envs=2, device=3.5)
+
+
+def test_make_env_is_the_batched_env_and_torchrl_env_an_attribute() -> None:
+    """VMAS-style entry point; ``masenv.torchrl_env`` without importing it first."""
+    env = masenv.make_env("default", num_envs=3, device="cpu", seed=4, max_steps=5)
+    assert isinstance(env, ConsensusTorchRLEnv)
+    assert env.batch_size == torch.Size([3])
+    assert env.env_seeds == per_env_seeds(4, 3)
+    td = env.reset()
+    assert td["follower", "observation"].shape == (3, 5, env.core.obs.shape[-1])
+    assert td["follower", "observation"].device == torch.device("cpu")
+    assert masenv.torchrl_env.ConsensusTorchRLEnv is ConsensusTorchRLEnv
+    with pytest.raises(ValueError, match="device: 'nonsense'"):
+        masenv.make_env(num_envs=2, device="nonsense")
+    with pytest.raises(AttributeError, match="no attribute 'torchrl_envs'"):
+        masenv.torchrl_envs  # noqa: B018
+
+
+def test_import_masenv_imports_no_torch_until_torchrl_env_is_used() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, masenv\n"
+        "assert 'torch' not in sys.modules, 'import masenv imported torch'\n"
+        "env = masenv.torchrl_env.ConsensusTorchRLEnv(num_envs=2)\n"
+        "assert 'torch' in sys.modules\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == "ok"
