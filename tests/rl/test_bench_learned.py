@@ -23,6 +23,7 @@ def test_shipped_models_exist_and_are_small(scenario: str) -> None:
         assert (path / "PROVENANCE.md").exists()
 
 
+@pytest.mark.slow
 def test_bench_learned_rows_short_run(tmp_path: object) -> None:
     cfg = benchmark.BenchConfig(
         scenario="backlash-mismatch",

@@ -47,6 +47,7 @@ def tiny_config(tmp_path, name: str, kind: str = "residual") -> TrainConfig:
     )
 
 
+@pytest.mark.slow
 def test_train_end_to_end_writes_every_artefact(tmp_path) -> None:
     cfg = tiny_config(tmp_path, "run")
     res = main(cfg)
@@ -113,6 +114,7 @@ def _actor_mean(policy: LearnedPolicy, x: np.ndarray) -> np.ndarray:
     return np.clip(mean, -1.0, 1.0).astype(np.float64)
 
 
+@pytest.mark.slow
 def test_same_seed_same_model(tmp_path) -> None:
     a = main(tiny_config(tmp_path, "a"))
     b = main(tiny_config(tmp_path, "b"))
