@@ -138,6 +138,7 @@ def test_training_writes_every_artefact(tiny_run) -> None:
     assert not (out / ".eval").exists()
 
 
+@pytest.mark.slow
 def test_checkpoint_benches_as_the_ppo_row(tiny_run) -> None:
     path = str(tiny_run.out / "policy")
     assert benchmark._policy_args([path]) == {"ppo": path}
@@ -171,6 +172,7 @@ def test_the_checkpoint_resumes_training(tiny_run) -> None:
         algo.stop()
 
 
+@pytest.mark.slow
 def test_local_sampling_is_deterministic(tiny_run, tmp_path: Path) -> None:
     again = _train(tmp_path / "again", eval_freq=0)
     a, b = _weights(tiny_run.out / "last"), _weights(again.out / "last")
@@ -186,6 +188,7 @@ def test_local_sampling_is_deterministic(tiny_run, tmp_path: Path) -> None:
     assert any(not torch.equal(a[k], c[k]) for k in a)
 
 
+@pytest.mark.slow
 def test_per_type_policies_build_one_module_per_agent_type(local_ray, tmp_path) -> None:
     res = _train(
         tmp_path / "per-type",
