@@ -12,7 +12,7 @@ import pytest
 from ctrl_helpers import Trace, closed_loop, design_rate
 
 import controllers
-from masenv.core import BatchedCore
+from masenv.simulator.core import BatchedCore
 
 SEEDS = [0, 1, 2]
 BOUNDED_SCENARIOS = ["default", "no-delay", "pi-actuator", "comm-delay"]

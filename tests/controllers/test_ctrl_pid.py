@@ -17,8 +17,8 @@ import scipy.integrate
 
 from controllers import ControlContext
 from controllers.pid import Pid, PidParams
-from masenv.config import ActuatorConfig, NominalAgent
-from masenv.obs import ObsLayout
+from masenv.simulator.config import ActuatorConfig, NominalAgent
+from masenv.simulator.layout import ObsLayout
 
 DT = 2e-3
 U_MAX = 50.0
