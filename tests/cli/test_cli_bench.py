@@ -294,3 +294,22 @@ def test_multisine_scenario_file_reports_every_component(
     assert "lag at 0.5 rad/s (deg)" in md
     assert "lag at 2 rad/s (deg)" in md
     assert "lag, dominant (deg)" in md
+
+
+def _refuse_constant(name: str) -> float:
+    raise ValueError(f"results.json holds the non-JSON literal {name}")
+
+
+def test_results_json_is_strict_json_when_a_row_has_nan(tmp_path: Path) -> None:
+    """A diverged row's NaN metrics are written as null, never as a NaN literal."""
+    doc, rolls = benchmark.run(_small())
+    agents = doc["controllers"]["pid"]["agents"]
+    agents["follower_0"]["rms"]["mean"] = float("nan")
+    agents["follower_1"]["rms"]["per_seed"][0] = float("inf")
+    out = benchmark.write(doc, rolls, tmp_path / "res", figures=False)
+    text = (Path(out) / "results.json").read_text()
+    strict = json.loads(text, parse_constant=_refuse_constant)
+    written = strict["controllers"]["pid"]["agents"]
+    assert written["follower_0"]["rms"]["mean"] is None
+    assert written["follower_1"]["rms"]["per_seed"][0] is None
+    assert written["follower_2"]["rms"]["mean"] == agents["follower_2"]["rms"]["mean"]

@@ -29,7 +29,7 @@ bench here and any distributed executor (a Ray sweep runs exactly these tasks)::
   seed, so the per-seed results do not depend on the chunk size.
 * :func:`merge` assembles the document from results in any order and refuses
   duplicates, unknown and missing tasks.
-* :func:`write` writes ``results.json`` (nested
+* :func:`write` writes ``results.json`` (strict JSON: NaN as ``null``; nested
   ``controllers.<name>.agents.<agent>.<metric> = {mean, std, per_seed}``),
   ``results.md`` (the table and the paper-claim lines), ``results.csv`` (long
   format) and PNG figures into a staging directory and moves it into place
@@ -306,6 +306,21 @@ def evaluate(
         for m in names:
             out[m][s] = res[m]
     return out
+
+
+def strict_json(obj: Any) -> Any:
+    """``obj`` with every non-finite float replaced by ``None`` (JSON ``null``).
+
+    Standard JSON has no NaN or infinity; a diverged row's metrics are NaN, so
+    ``results.json`` writes them as ``null`` and stays readable by strict parsers.
+    """
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    return obj
 
 
 # ------------------------------------------------------------------------- tasks
@@ -1137,7 +1152,9 @@ def write(
     with RunDirectory(out, "bench", command=doc.get("command", "")) as run_dir:
         doc = {**doc, "run_id": run_dir.run_id}
         stage = run_dir.path
-        (stage / "results.json").write_text(json.dumps(doc, indent=1))
+        (stage / "results.json").write_text(
+            json.dumps(strict_json(doc), indent=1, allow_nan=False)
+        )
         table = markdown_table(doc)
         extra = ""
         if "decomposition" in doc:
