@@ -7,6 +7,7 @@ writes when run with that point's own bench command.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import shlex
 from pathlib import Path
@@ -333,3 +334,39 @@ def test_a_ray_cluster_that_cannot_be_reached_is_a_named_error(
     )
     assert [c["address"] for c in fake.calls] == [address]
     assert engine.slots == 0  # nothing was started
+
+
+class _MisbehavingEngine(LocalEngine):
+    """The local engine, but it delivers one result twice or a foreign one."""
+
+    def __init__(self, mode: str, after: int) -> None:
+        self.mode, self.after = mode, after
+
+    def run(self, tasks, on_done) -> None:  # type: ignore[no-untyped-def]
+        delivered = []
+
+        def deliver(result, stats) -> None:  # type: ignore[no-untyped-def]
+            on_done(result, stats)
+            delivered.append(result)
+            if len(delivered) == self.after:
+                if self.mode == "duplicate":
+                    on_done(delivered[0], stats)
+                else:  # a result of a task this sweep never planned
+                    foreign = dataclasses.replace(result, task_id="f" * 16)
+                    on_done(foreign, stats)
+
+        super().run(tasks, deliver)
+
+
+@pytest.mark.parametrize("mode", ["duplicate", "foreign"])
+def test_a_repeated_or_foreign_result_stops_the_sweep(
+    tmp_path: Path, mode: str
+) -> None:
+    """Delivered after 2 good results: refused, never stored, no report written."""
+    _, plan = _plan(tmp_path / "out")
+    with pytest.raises(SweepError, match="unexpected or repeated result"):
+        sweep_mod.run_sweep(plan, _MisbehavingEngine(mode, after=2))  # type: ignore[arg-type]
+    store = ResultStore(tmp_path / "out" / "store")
+    assert len(store.entries()) == 2
+    assert "f" * 16 not in store.entries()
+    assert not (tmp_path / "out" / "results").exists()
