@@ -278,3 +278,119 @@ def test_batched_env_under_a_torchrl_collector() -> None:
         dones.append(int(batch["next", "done"].sum()))
     collector.shutdown()
     assert dones == [4, 8]  # steps 20 | 40 and 60 of every env end an episode
+
+
+def _stepped(env: ConsensusTorchRLEnv, steps: int) -> Any:
+    """Reset every env, then take ``steps`` zero-action steps; the last ``next``."""
+    td = env.reset()
+    for _ in range(steps):
+        td.set(("follower", "action"), torch.zeros(env.num_envs, 5, 1))
+        td = env.step(td)["next"]
+    return td
+
+
+def test_batched_env_partial_reset_keeps_the_other_envs_step_counters() -> None:
+    """Only the masked env restarts its step count: the others truncate on time."""
+    limit, before = 10, 3
+    env = ConsensusTorchRLEnv(num_envs=3, max_steps=limit)
+    td = _stepped(env, before)
+    mask = torch.tensor([[False], [True], [False]])
+    td = env.reset(td.clone().set("_reset", mask))
+    ends = {}
+    for k in range(before + 1, limit + before + 1):
+        td.set(("follower", "action"), torch.zeros(3, 5, 1))
+        td = env.step(td)["next"]
+        for e in np.flatnonzero(td["truncated"][:, 0].numpy()):
+            ends.setdefault(int(e), k)
+    assert ends == {0: limit, 2: limit, 1: limit + before}
+
+
+NOT_BOOL = "_reset: expected a torch.bool"
+
+
+@pytest.mark.parametrize(
+    ("mask", "exc", "pattern"),
+    [
+        (
+            torch.tensor([[0.0], [0.5], [0.0]]),
+            TypeError,
+            "_reset: expected a torch.bool",
+        ),
+        (torch.tensor([0, 1, 0]), TypeError, "_reset: expected a torch.bool"),
+        (torch.ones(3, 2, dtype=torch.bool), ValueError, "_reset: expected shape"),
+        (torch.ones(3, 5, 1, dtype=torch.bool), ValueError, "_reset: expected shape"),
+    ],
+)
+def test_batched_env_rejected_reset_mask_changes_nothing(
+    mask: Any, exc: type, pattern: str
+) -> None:
+    env = ConsensusTorchRLEnv(num_envs=3, max_steps=10)
+    td = _stepped(env, 3)
+    x, steps = env.core.x.copy(), env._steps.copy()
+    with pytest.raises(exc, match=pattern):
+        env.reset(td.clone().set("_reset", mask))
+    assert np.array_equal(env.core.x, x)
+    assert steps.tolist() == [3, 3, 3]
+    assert env._steps.tolist() == [3, 3, 3]
+
+
+HALF_AND_FULL = (torch.float32, torch.bfloat16, torch.float16)
+
+
+def test_batched_env_half_precision_actions_equal_float32_ones() -> None:
+    envs = [ConsensusTorchRLEnv(num_envs=2, max_steps=10) for _ in range(3)]
+    act = torch.tensor([0.5, -0.25, 1.0, 0.125, -1.0]).reshape(1, 5, 1).repeat(2, 1, 1)
+    outs = []
+    for env, dtype in zip(envs, HALF_AND_FULL, strict=True):
+        env.set_seed(0)
+        td = env.reset()
+        td.set(("follower", "action"), act.to(dtype))
+        outs.append(env.step(td)["next", "follower", "observation"])
+    assert torch.equal(outs[0], outs[1])
+    assert torch.equal(outs[0], outs[2])
+    td.set(("follower", "action"), torch.zeros(2, 5, 1, dtype=torch.complex64))
+    with pytest.raises(TypeError, match=r"follower\.action: expected real numbers"):
+        envs[2].step(td)
+
+
+def test_batched_env_unusable_device_is_named() -> None:
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match=r"device: 'cuda' is not usable"):
+            ConsensusTorchRLEnv(num_envs=2, device="cuda")
+    with pytest.raises(ValueError, match=r"device: 'nonsense' is not usable"):
+        ConsensusTorchRLEnv(num_envs=2, device="nonsense")
+    with pytest.raises(TypeError, match="device: expected a string"):
+        ConsensusTorchRLEnv(num_envs=2, device=3.5)
+
+
+def test_make_env_is_the_batched_env_and_torchrl_env_an_attribute() -> None:
+    """VMAS-style entry point; ``masenv.torchrl_env`` without importing it first."""
+    env = masenv.make_env("default", num_envs=3, device="cpu", seed=4, max_steps=5)
+    assert isinstance(env, ConsensusTorchRLEnv)
+    assert env.batch_size == torch.Size([3])
+    assert env.env_seeds == per_env_seeds(4, 3)
+    td = env.reset()
+    assert td["follower", "observation"].shape == (3, 5, env.core.obs.shape[-1])
+    assert td["follower", "observation"].device == torch.device("cpu")
+    assert masenv.torchrl_env.ConsensusTorchRLEnv is ConsensusTorchRLEnv
+    with pytest.raises(ValueError, match="device: 'nonsense'"):
+        masenv.make_env(num_envs=2, device="nonsense")
+    with pytest.raises(AttributeError, match="no attribute 'torchrl_envs'"):
+        masenv.torchrl_envs  # noqa: B018
+
+
+def test_import_masenv_imports_no_torch_until_torchrl_env_is_used() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, masenv\n"
+        "assert 'torch' not in sys.modules, 'import masenv imported torch'\n"
+        "env = masenv.torchrl_env.ConsensusTorchRLEnv(num_envs=2)\n"
+        "assert 'torch' in sys.modules\n"
+        "print('ok')\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == "ok"
