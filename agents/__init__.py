@@ -1,8 +1,14 @@
-"""Policy adapters: scripted controllers, PPO and residual policies.
+"""Policy adapters: scripted controllers, learned (SB3, RLlib) and residual policies.
 
-:mod:`agents.scripted` and :mod:`agents.residual` need numpy and numba only;
-:mod:`agents.ppo` needs the ``rl`` extra (torch, Stable-Baselines3). The names
-below that live in the latter two are imported on first use.
+Bottom to top: :mod:`agents.bundle` (the bundle format and the ``Policy``
+protocol), :mod:`agents.registry` (one entry per learner kind), the steppers
+(:mod:`agents.plant_rate`, :mod:`agents.residual`), the rollouts
+(:mod:`agents.learned_rollout`), the engines' bundles (:mod:`agents.sb3_policy`,
+:mod:`agents.rllib_policy`) and builders (:mod:`agents.sb3_build`, ...), and
+:func:`agents.policies.load_policy` on top. :mod:`agents.scripted`,
+:mod:`agents.residual` and the rollouts need numpy and numba only;
+:mod:`agents.sb3_policy` needs the ``rl`` extra (torch, Stable-Baselines3). The
+names below that live outside :mod:`agents.scripted` are imported on first use.
 """
 
 from __future__ import annotations
@@ -12,8 +18,10 @@ from typing import TYPE_CHECKING, Any
 from agents.scripted import ScriptedPolicy
 
 if TYPE_CHECKING:
-    from agents.ppo import LearnedPolicy, rollout_learned
-    from agents.residual import HoldCore, ResidualConfig, ResidualCore
+    from agents.learned_rollout import rollout_learned
+    from agents.plant_rate import HoldCore
+    from agents.residual import ResidualConfig, ResidualCore
+    from agents.sb3_policy import LearnedPolicy
 
 __all__ = [
     "HoldCore",
@@ -25,9 +33,9 @@ __all__ = [
 ]
 
 _LAZY = {
-    "LearnedPolicy": "agents.ppo",
-    "rollout_learned": "agents.ppo",
-    "HoldCore": "agents.residual",
+    "LearnedPolicy": "agents.sb3_policy",
+    "rollout_learned": "agents.learned_rollout",
+    "HoldCore": "agents.plant_rate",
     "ResidualConfig": "agents.residual",
     "ResidualCore": "agents.residual",
 }

@@ -1,91 +1,24 @@
 """One loader for every learned policy: ``load_policy(path)``.
 
-A bundle's ``policy.json`` says which engine trained it: ``"engine": "rllib"``
-(:class:`agents.rllib_policy.RllibPolicy`, needs the ``ray`` extra) or no engine
-field / ``"sb3"`` (:class:`agents.ppo.LearnedPolicy`, the ``rl`` extra). Both act
-through the same :class:`Policy` interface, which is all
-:func:`agents.ppo.rollout_learned` (and so ``masenv bench``) uses. The engines'
-modules are imported only when a bundle of theirs is loaded.
+A bundle's ``policy.json`` (:mod:`agents.bundle`) names its ``kind`` and the
+``engine`` that trained it (none: ``"sb3"``); the learner registry
+(:mod:`agents.registry`) says which module loads that kind from that engine
+(:class:`agents.sb3_policy.LearnedPolicy` for SB3, the ``rl`` extra;
+:class:`agents.rllib_policy.RllibPolicy` for RLlib, the ``ray`` extra). Every
+policy acts through the same :class:`~agents.bundle.Policy` interface, which is
+all :func:`agents.learned_rollout.rollout_learned` (and so ``masenv bench``) uses.
+An engine's module is imported only when a bundle of its own is loaded.
 """
 
 from __future__ import annotations
 
-import json
+import importlib
 from pathlib import Path
-from typing import Any, Protocol
 
-import numpy as np
+from agents import registry
+from agents.bundle import BUNDLE_META, DEFAULT_ENGINE, Policy, read_metadata
 
-from agents.policy_input import InputBinding
-from masenv.simulator.config import Scenario
-from masenv.simulator.types import FloatArray
-
-__all__ = [
-    "BUNDLE_META",
-    "ENGINES",
-    "Policy",
-    "bundle_engine",
-    "load_policy",
-    "read_metadata",
-]
-
-#: Engines a bundle may name, and the module that loads each.
-ENGINES: dict[str, str] = {"sb3": "agents.ppo", "rllib": "agents.rllib_policy"}
-#: Metadata file of every bundle.
-BUNDLE_META = "policy.json"
-
-
-class Policy(Protocol):
-    """What the benchmark needs of a learned policy."""
-
-    kind: str
-    scenario: str
-
-    @property
-    def residual(self) -> Any:
-        """Residual settings (``"ppo-residual"``) or None."""
-        ...
-
-    @property
-    def period(self) -> int | None:
-        """RL period in plant steps (None: the scenario's ``substeps``)."""
-        ...
-
-    def check(self, scenario: Scenario) -> None:
-        """Raise ``ValueError`` unless the policy can act on ``scenario``."""
-        ...
-
-    def bind(self, stepper: Any) -> InputBinding:
-        """The policy input of ``stepper``'s observations (checked first)."""
-        ...
-
-    def act(self, obs: np.ndarray) -> FloatArray:
-        """Deterministic actions (B, N, A) for policy inputs (B, N, P)."""
-        ...
-
-
-def read_metadata(path: str | Path) -> tuple[Path, dict[str, Any]]:
-    """The bundle directory of ``path`` (a directory or a file in it) and its
-    ``policy.json``.
-
-    Raises
-    ------
-    ValueError
-        If there is no ``policy.json`` or it is not a JSON object.
-    """
-    root = Path(path)
-    if root.is_file():
-        root = root.parent
-    meta_path = root / BUNDLE_META
-    if not meta_path.exists():
-        raise ValueError(f"{root}: not a policy bundle (no {BUNDLE_META})")
-    try:
-        meta = json.loads(meta_path.read_text())
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{meta_path}: not JSON ({exc})") from None
-    if not isinstance(meta, dict):
-        raise ValueError(f"{meta_path}: expected a JSON object")
-    return root, meta
+__all__ = ["BUNDLE_META", "Policy", "bundle_engine", "load_policy", "read_metadata"]
 
 
 def bundle_engine(path: str | Path) -> str:
@@ -94,21 +27,43 @@ def bundle_engine(path: str | Path) -> str:
     Raises
     ------
     ValueError
-        If ``path`` is not a bundle (:func:`read_metadata`) or names an unknown
-        engine.
+        If ``path`` is not a bundle (:func:`agents.bundle.read_metadata`) or names
+        an engine no registered learner has.
     """
     root, meta = read_metadata(path)
-    meta_path = root / BUNDLE_META
-    engine = meta.get("engine", "sb3")
-    if engine not in ENGINES:
+    engine = meta.get("engine", DEFAULT_ENGINE)
+    known = registry.engines()
+    if engine not in known:
         raise ValueError(
-            f"{meta_path}: engine: unknown {engine!r}; known: {', '.join(ENGINES)}"
+            f"{root / BUNDLE_META}: engine: unknown {engine!r}; known: "
+            f"{', '.join(known)}"
         )
     return str(engine)
 
 
+def loader_module(path: str | Path) -> str:
+    """The module that loads the bundle at ``path`` (from its kind and engine).
+
+    Raises
+    ------
+    ValueError
+        Naming the file and the field: not a bundle, an unknown engine, a
+        missing or unknown kind, or a kind that engine does not write.
+    """
+    engine = bundle_engine(path)
+    root, meta = read_metadata(path)
+    where = root / BUNDLE_META
+    kind = meta.get("kind")
+    if not isinstance(kind, str):
+        raise ValueError(f"{where}: missing field 'kind' (a registered kind)")
+    try:
+        return registry.get(kind).loader(engine)
+    except ValueError as exc:
+        raise ValueError(f"{where}: field 'kind': {exc}") from None
+
+
 def load_policy(path: str | Path) -> Policy:
-    """Load the learned policy at ``path`` with the engine its metadata names.
+    """Load the learned policy at ``path`` with the module its kind and engine name.
 
     Parameters
     ----------
@@ -118,13 +73,8 @@ def load_policy(path: str | Path) -> Policy:
     Returns
     -------
     Policy
-        :class:`agents.ppo.LearnedPolicy` or :class:`agents.rllib_policy.RllibPolicy`.
+        What the loader module's ``load_bundle(path)`` returns.
     """
-    engine = bundle_engine(path)
-    if engine == "rllib":
-        from agents.rllib_policy import RllibPolicy
-
-        return RllibPolicy.load(path)
-    from agents.ppo import LearnedPolicy
-
-    return LearnedPolicy.load(path)
+    module = importlib.import_module(loader_module(path))
+    policy: Policy = module.load_bundle(path)
+    return policy

@@ -41,6 +41,7 @@ import numpy as np
 from gymnasium import spaces
 from pettingzoo.utils.wrappers import BaseParallelWrapper
 
+from agents import registry
 from masenv.simulator.config import AGENT_KINDS, Scenario
 from masenv.simulator.layout import Entry, ObsLayout
 from masenv.simulator.stepper import BatchedStepper, StepperSignals
@@ -342,12 +343,14 @@ def check_applicable(
 
     Checked from the scenario alone, before any stepper is built: agent kinds the
     policy was not trained on, more in-neighbours than its ``max_neighbours``, and
-    an action size the network does not output (``"ppo"`` acts with the command
-    and the message, ``"ppo-residual"`` with the residual command only).
+    an action size the network does not output (a kind acting with the env's own
+    action outputs the command and the message, a residual kind the residual
+    command only; :mod:`agents.registry`).
     """
     layout = ObsLayout.for_scenario(scenario)
     policy_input.check(scenario, layout.max_in_degree)
-    need = 1 + scenario.comm.message_dim if kind != "ppo-residual" else 1
+    residual = registry.get(kind).is_residual
+    need = 1 + scenario.comm.message_dim if not residual else 1
     if need != action_dim:
         raise ValueError(
             f"scenario {scenario.name!r}: needs {need} action entries per agent "

@@ -11,10 +11,10 @@ what it sees in the benchmark:
   shared policy constant per agent and normalise it away, and its statistics would
   not transfer to the benchmark's agents.
 * :class:`RllibPolicy`, the deterministic policy of a training checkpoint for
-  :func:`agents.ppo.rollout_learned` (``masenv bench``): the RLModules, the agent-type
-  -> module mapping and the frozen normalisation statistics. It acts from the
-  agent's own observation only (fair comparison); the agent type it needs to pick a
-  module is read from the observation's type one-hot.
+  :func:`agents.learned_rollout.rollout_learned` (``masenv bench``): the RLModules,
+  the agent-type -> module mapping and the frozen normalisation statistics. It acts
+  from the agent's own observation only (fair comparison); the agent type it needs
+  to pick a module is read from the observation's type one-hot.
 
 A bundle is a directory holding ``policy.json`` (this module's metadata,
 ``"engine": "rllib"``) next to RLModule checkpoints; ``masenv train --engine rllib``
@@ -27,12 +27,11 @@ Normalisation (``normalize``), for statistics mean m, variance v of a module:
 
     \\hat o = \\mathrm{clip}\\big((o - m) / \\sqrt{v + \\epsilon}, -c, c\\big)
 
-exactly :meth:`agents.ppo.LearnedPolicy.normalize` (``VecNormalize``).
+exactly :meth:`agents.sb3_policy.LearnedPolicy.normalize` (``VecNormalize``).
 """
 
 from __future__ import annotations
 
-import json
 import math
 from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -46,7 +45,8 @@ from ray.rllib.connectors.connector_v2 import ConnectorV2
 from ray.rllib.core.rl_module.rl_module import RLModule
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 
-from agents.policies import BUNDLE_META, read_metadata
+from agents import registry
+from agents.bundle import BUNDLE_META, BUNDLE_VERSION, read_metadata, write_metadata
 from agents.policy_input import (
     InputBinding,
     PolicyInput,
@@ -63,6 +63,7 @@ __all__ = [
     "ModuleObsNormalizer",
     "RllibPolicy",
     "bundle_metadata",
+    "load_bundle",
     "module_paths",
     "normalize",
     "normalizer_stats",
@@ -71,10 +72,6 @@ __all__ = [
 
 #: ``engine`` field of an RLlib bundle's ``policy.json``.
 ENGINE = "rllib"
-#: Bundle format version (bump when the layout changes).
-BUNDLE_VERSION = 2
-#: Policy kinds an RLlib bundle may hold (stepper kinds of :mod:`agents.ppo`).
-RLLIB_KINDS: tuple[str, ...] = ("ppo",)
 #: Epsilon of the normalisation (SB3 ``VecNormalize``'s).
 OBS_NORM_EPS = 1e-8
 #: Where an Algorithm checkpoint keeps the learner's RLModule ``mid``.
@@ -302,8 +299,9 @@ class RllibPolicy:
     )
 
     def __post_init__(self) -> None:
-        if self.kind not in RLLIB_KINDS:
-            raise ValueError(f"RllibPolicy.kind: expected one of {RLLIB_KINDS}")
+        known = registry.kinds(ENGINE)  # the kinds whose registry entry has rllib
+        if self.kind not in known:
+            raise ValueError(f"RllibPolicy.kind: expected one of {known}")
         unknown = set(self.module_of_kind.values()) - set(self.modules)
         if unknown:
             raise ValueError(f"RllibPolicy.module_of_kind: no module {sorted(unknown)}")
@@ -543,15 +541,11 @@ def normalizer_stats(
     return {m: dict(stats[m]) if m in stats else dict(fresh) for m in modules}
 
 
-def write_metadata(root: Path, meta: Mapping[str, Any]) -> Path:
-    """Write ``policy.json`` atomically (temporary file, then rename)."""
-    path = root / BUNDLE_META
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(meta, indent=1) + "\n")
-    tmp.replace(path)
-    return path
-
-
 def module_paths(module_ids: Sequence[str]) -> dict[str, str]:
     """Where an Algorithm checkpoint keeps each learner RLModule (relative paths)."""
     return {mid: MODULE_DIR.format(mid=mid) for mid in module_ids}
+
+
+def load_bundle(path: str | Path) -> RllibPolicy:
+    """Load the RLlib bundle at ``path`` (:meth:`RllibPolicy.load`)."""
+    return RllibPolicy.load(path)

@@ -1,9 +1,8 @@
 """Closed-loop rollouts of scripted policies and the trajectory record they return.
 
 Shared by the benchmark (:mod:`train.bench.benchmark`) and the learned-policy rollouts
-of
-:mod:`agents.ppo`: both layers import these types from here, so ``agents`` never
-imports ``train``.
+of :mod:`agents.learned_rollout`: both layers import these types from here, so
+``agents`` never imports ``train``.
 """
 
 from __future__ import annotations
