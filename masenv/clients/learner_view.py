@@ -145,7 +145,7 @@ class LearnerOptions:
         (:func:`controllers.compensator.compensate`, built from
         ``Scenario.nominal[j].actuator``, never the true actuator). Nominal
         knowledge the scripted controllers get too, so it stays a fair option.
-        The controllers layer owns the inverse: :func:`agents.ppo.learner_view`
+        The controllers layer owns the inverse: :func:`agents.learned_rollout.learner_view`
         wraps the core with :class:`agents.actuator_inverse.InverseStepper`, and
         :class:`LearnerStepper` refuses a stepper that does not apply it.
         Default False (the policy commands the motor directly).
@@ -401,7 +401,7 @@ class LearnerStepper(StepperSignals):
             raise ValueError(
                 "LearnerStepper: options.actuator_inverse needs a stepper that applies "
                 "the identified actuator inverse (agents.actuator_inverse."
-                "InverseStepper; agents.ppo.learner_view wraps it)"
+                "InverseStepper; agents.learned_rollout.learner_view wraps it)"
             )
         self.stepper = stepper
         self.options = options

@@ -16,13 +16,13 @@ from ray.rllib.env.single_agent_episode import SingleAgentEpisode
 
 from agents.policies import bundle_engine, load_policy
 from agents.policy_input import entries_of
-from agents.ppo import LearnedPolicy
 from agents.rllib_policy import (
     OBS_NORM_EPS,
     ModuleObsNormalizer,
     RllibPolicy,
     normalize,
 )
+from agents.sb3_policy import LearnedPolicy
 from train.bench import benchmark
 
 DIM = 4

@@ -24,7 +24,7 @@ import torch
 from agents.policies import load_policy
 from agents.rllib_policy import RllibPolicy
 from train.bench import benchmark
-from train.learn.config import TrainConfig, apply_overrides
+from train.learn.config import TrainConfig, replace_dotted
 from train.learn.rllib import check_supported, main
 from train.learn.rllib_config import (
     RllibSettings,
@@ -65,7 +65,7 @@ def local_ray():
 
 
 def _train(out: Path, rl: RllibSettings | None = None, **extra: object):
-    cfg = apply_overrides(TrainConfig(), {**TINY, "out": str(out), **extra})
+    cfg = replace_dotted(TrainConfig(), {**TINY, "out": str(out), **extra})
     return main(cfg, rl or RllibSettings(num_env_runners=0), command="pytest")
 
 
@@ -251,7 +251,7 @@ def test_pettingzoo_env_glue_trains(local_ray, tmp_path) -> None:
 
 
 def test_unsupported_settings_are_refused_before_any_work(tmp_path: Path) -> None:
-    base = apply_overrides(TrainConfig(), {**TINY, "out": str(tmp_path / "x")})
+    base = replace_dotted(TrainConfig(), {**TINY, "out": str(tmp_path / "x")})
     rl = RllibSettings(num_env_runners=0)
     for key, value in (
         ("kind", "residual"),
@@ -259,13 +259,13 @@ def test_unsupported_settings_are_refused_before_any_work(tmp_path: Path) -> Non
         ("ppo.vf_arch", (32,)),
         ("ppo.critic_warmup_rollouts", 2),
     ):
-        cfg = apply_overrides(base, {key: value}).resolved()
+        cfg = replace_dotted(base, {key: value}).resolved()
         with pytest.raises(ValueError, match="rllib"):
             check_supported(cfg, rl)
     with pytest.raises(ValueError, match="normalize_reward"):
         check_supported(base.resolved(), RllibSettings(env="pettingzoo"))
     with pytest.raises(ValueError, match="rllib"):
-        main(apply_overrides(base, {"kind": "residual"}), rl)
+        main(replace_dotted(base, {"kind": "residual"}), rl)
     # regression: the SB3 learner-view preset was resolved into RLlib runs and
     # silently not applied; user-set learner options are refused by name
     from masenv.clients.learner_view import LearnerOptions
@@ -273,7 +273,7 @@ def test_unsupported_settings_are_refused_before_any_work(tmp_path: Path) -> Non
 
     assert raw_env_config(base).resolved().env == LearnerOptions()
     with pytest.raises(ValueError, match=r"TrainConfig\.env"):
-        main(apply_overrides(base, {"env.xi_weight": 1.0}), rl)
+        main(replace_dotted(base, {"env.xi_weight": 1.0}), rl)
     assert not (tmp_path / "x").exists()
 
 
@@ -331,7 +331,7 @@ def test_cli_flags_map_to_settings() -> None:
 def test_speed_harness_measures_both_engines(local_ray) -> None:
     from train.speed.rllib import RllibCase, Sb3Case, run_rounds, table
 
-    cfg = apply_overrides(
+    cfg = replace_dotted(
         TrainConfig(), {**TINY, "ppo.normalize_reward": False}
     ).resolved()
     cases = {
@@ -366,7 +366,7 @@ def test_policies_start_like_sb3_on_every_runner(local_ray) -> None:
         training_scenario,
     )
 
-    cfg = apply_overrides(TrainConfig(), {**TINY, "ppo.log_std_init": -1.5}).resolved()
+    cfg = replace_dotted(TrainConfig(), {**TINY, "ppo.log_std_init": -1.5}).resolved()
     scn = training_scenario(cfg)
     algo = build_algo_config(cfg, RllibSettings(num_env_runners=1), scn).build_algo()
     try:

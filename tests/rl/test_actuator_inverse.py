@@ -14,7 +14,7 @@ import pytest
 from conftest import short_scenario
 
 from agents.actuator_inverse import InverseStepper
-from agents.ppo import learner_view
+from agents.learned_rollout import learner_view
 from controllers.inverse import EPS_INV, backlash_inverse_step
 from masenv.clients.learner_view import LearnerOptions, LearnerStepper
 from masenv.simulator.actuators import backlash_step

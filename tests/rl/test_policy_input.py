@@ -17,9 +17,14 @@ import pytest
 from conftest import paper_types_scenario, short_scenario
 
 from agents import LearnedPolicy, rollout_learned
-from agents.policy_input import DEFAULT_ENV_ENTRIES, PolicyInput
-from agents.ppo import build_ppo, default_entries, entries_of, make_vec_env
+from agents.policy_input import (
+    DEFAULT_ENV_ENTRIES,
+    PolicyInput,
+    default_entries,
+    entries_of,
+)
 from agents.residual import ResidualConfig, ResidualCore
+from agents.sb3_build import build_ppo, make_vec_env
 from masenv import scenarios
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.layout import ObsLayout
@@ -128,7 +133,7 @@ def test_a_policy_that_cannot_apply_fails_before_any_simulation(
     def no_stepper(*args, **kwargs):
         raise AssertionError("a stepper was built before the check")
 
-    monkeypatch.setattr("agents.ppo.make_stepper", no_stepper)
+    monkeypatch.setattr("agents.learned_rollout.make_stepper", no_stepper)
     with pytest.raises(ValueError, match=pattern):
         rollout_learned(policy, scn, [0], horizon=0.2)
 

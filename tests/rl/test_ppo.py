@@ -9,8 +9,8 @@ from conftest import short_scenario
 
 import controllers
 from agents import LearnedPolicy, rollout_learned
-from agents.ppo import build_ppo, critic_only, make_vec_env
 from agents.residual import ResidualConfig
+from agents.sb3_build import build_ppo, critic_only, make_vec_env
 from agents.scripted import ScriptedPolicy
 from train.bench.benchmark import bench_scenario, rollout
 from train.learn.config import PPOConfig, TrainConfig

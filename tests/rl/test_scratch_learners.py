@@ -17,8 +17,8 @@ from conftest import short_scenario
 from agents import LearnedPolicy, rollout_learned
 from agents.mappo import CentralCriticPolicy, CriticStateStepper
 from agents.policy_input import PolicyInput, entries_of
-from agents.ppo import build_ppo, make_vec_env
 from agents.sac import build_sac
+from agents.sb3_build import build_ppo, make_vec_env
 from masenv.clients.learner_view import LearnerOptions
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.layout import StateLayout

@@ -14,10 +14,10 @@ from train.cli import main as cli_main
 from train.learn.config import (
     PPOConfig,
     TrainConfig,
-    apply_overrides,
     config_from_dict,
     config_to_dict,
     parse_override,
+    replace_dotted,
 )
 from train.learn.sb3 import main
 
@@ -42,7 +42,7 @@ TINY = [
 
 
 def tiny_config(tmp_path, name: str, kind: str = "residual") -> TrainConfig:
-    return apply_overrides(
+    return replace_dotted(
         TrainConfig(kind=kind), [*TINY, ("out", str(tmp_path / name))]
     )
 
@@ -121,7 +121,7 @@ def test_same_seed_same_model(tmp_path) -> None:
     assert pa.keys() == pb.keys()
     assert all(torch.equal(pa[k], pb[k]) for k in pa)
     assert [h["rms_mean"] for h in a.history] == [h["rms_mean"] for h in b.history]
-    other = apply_overrides(tiny_config(tmp_path, "c"), [("seed", 1)])
+    other = replace_dotted(tiny_config(tmp_path, "c"), [("seed", 1)])
     pc = LearnedPolicy.load(main(other).out / "last").model.policy.state_dict()
     assert not all(torch.equal(pa[k], pc[k]) for k in pa)
 
@@ -149,7 +149,7 @@ def test_overrides_are_typed_and_validated() -> None:
     assert parse_override("ppo.learning_rate=1e-4") == ("ppo.learning_rate", 1e-4)
     assert parse_override("progress_bar=false") == ("progress_bar", False)
     assert parse_override("residual.base=pid") == ("residual.base", "pid")
-    cfg = apply_overrides(
+    cfg = replace_dotted(
         TrainConfig(),
         [
             parse_override("ppo.net_arch=[32, 32]"),
@@ -166,9 +166,9 @@ def test_overrides_are_typed_and_validated() -> None:
     assert cfg.ppo.target_kl is None
     assert config_from_dict(config_to_dict(cfg)) == cfg
     with pytest.raises(TypeError, match="unknown config field"):
-        apply_overrides(TrainConfig(), [("ppo.lr", 1.0)])
+        replace_dotted(TrainConfig(), [("ppo.lr", 1.0)])
     with pytest.raises(ValueError, match="n_steps"):
-        apply_overrides(TrainConfig(), [("ppo.n_steps", 1.5)])
+        replace_dotted(TrainConfig(), [("ppo.n_steps", 1.5)])
     with pytest.raises(ValueError, match="gamma"):
         PPOConfig(gamma=1.5)
     with pytest.raises(ValueError, match="scenario"):
@@ -180,7 +180,7 @@ def test_provenance_hashes_every_kernel_module() -> None:
     split kernels (plant, history, observe, ...) left a model's provenance unchanged."""
     from pathlib import Path
 
-    from train.learn.sb3 import provenance
+    from train.learn.shared import provenance
 
     root = Path(__file__).resolve().parents[2]
     hashed = set(provenance("test")["sha256"])
@@ -188,7 +188,7 @@ def test_provenance_hashes_every_kernel_module() -> None:
         for f in (root / pkg).rglob("*.py"):
             assert str(f.relative_to(root)) in hashed
     for module in ("plant", "history", "observe", "compile", "leader", "vecmath"):
-        assert f"masenv/{module}.py" in hashed
+        assert f"masenv/simulator/{module}.py" in hashed
 
 
 def test_runs_refuse_the_benchmark_test_seeds() -> None:

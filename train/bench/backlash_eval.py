@@ -89,7 +89,7 @@ def row(
         ctx = controllers.ControlContext.from_scenario(bench)
         ro = rollout(bench, ScriptedPolicy(controllers.make(what, ctx)), seeds)
     else:
-        from agents.ppo import rollout_learned
+        from agents.learned_rollout import rollout_learned
 
         ro = rollout_learned(what, scn, seeds, horizon, x0_std=x0_std)
     return row_metrics(bench, ro, window)

@@ -68,6 +68,7 @@ from typing import Any
 import numpy as np
 
 import controllers
+from agents import registry
 from agents.rollout import BENCH_X0_STD, Rollout, rollout
 from agents.scripted import ScriptedPolicy
 from masenv import scenarios
@@ -121,8 +122,9 @@ METRICS = (
 DEFAULT_CONTROLLERS = ("atcbaic", "atcbaic-nocomp", "lk", "dsc", "pid")
 #: Rows filled by learned policies, loaded from :data:`MODELS_DIR` (the row of a
 #: bundle is its kind, ``ppo-residual-nocomp`` for a residual on the uncompensated
-#: base: :func:`learned_row`).
-LEARNED = ("ppo", "ppo-residual", "ppo-residual-nocomp", "sac", "mappo")
+#: base: :func:`learned_row`): every kind of the learner registry and its variants,
+#: read live (a kind registered later is a row too).
+LEARNED = registry.BENCH_ROWS
 #: Shipped trained policies: ``models/<scenario>/<kind>/``.
 MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
 #: Golden-metrics file guarded by tests/regression (regenerated only explicitly).
@@ -736,7 +738,7 @@ def run_task(task: BenchTask) -> TaskResult:
             )
         import torch
 
-        from agents.ppo import rollout_learned
+        from agents.learned_rollout import rollout_learned
 
         torch.set_num_threads(1)
         pol = _load_policy(task.policy, task.policy_digest)

@@ -2,10 +2,11 @@
 
 :class:`TrainConfig` nests :class:`PPOConfig` and the residual settings
 (:class:`agents.residual.ResidualConfig`). Every field can be overridden with a
-dotted path (:func:`apply_overrides`, ``--set ppo.learning_rate=1e-4`` on the
+dotted path (:func:`replace_dotted`, ``--set ppo.learning_rate=1e-4`` on the
 command line); unknown paths raise ``TypeError`` naming the known fields.
-:meth:`TrainConfig.resolved` fills the kind-dependent defaults (``None`` fields)
-and is what gets written next to the model (``config.json``).
+:meth:`TrainConfig.resolved` fills the kind-dependent defaults (``None`` fields,
+from the kind's entry in :mod:`agents.registry`) and is what gets written next to
+the model (``config.json``).
 
 Seeds: training copies are seeded with ``seed_offset + seed + b`` (``PPO(seed=)``
 seeds copy b with its seed + b), validation rollouts of the evaluation callback use
@@ -25,6 +26,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Union
 
+from agents import registry
 from agents.policy_input import DEFAULT_MAX_NEIGHBOURS
 from agents.residual import ResidualConfig
 from agents.rollout import BENCH_X0_STD
@@ -32,33 +34,22 @@ from masenv import scenarios
 from masenv.clients.learner_view import LearnerOptions
 
 __all__ = [
-    "KINDS",
     "LEARNER_PRESET",
     "TEST_SEEDS",
     "PPOConfig",
     "SACConfig",
     "TrainConfig",
-    "apply_overrides",
     "config_from_dict",
     "config_to_dict",
     "parse_override",
+    "replace_dotted",
 ]
 
-#: ``masenv train`` kinds -> bundle kinds of :mod:`agents.ppo`: PPO from scratch
-#: (shared, IPPO-style), PPO residual, SAC from scratch (shared, ISAC-style), PPO
-#: with a centralised critic (MAPPO-style, :mod:`agents.mappo`).
-KINDS: dict[str, str] = {
-    "ppo": "ppo",
-    "residual": "ppo-residual",
-    "sac": "sac",
-    "mappo": "mappo",
-}
 #: The benchmark's test seeds (``masenv bench`` default, ``BenchConfig.seeds``):
 #: a run may neither train on them (copy seeds) nor select on them (eval seeds).
 TEST_SEEDS: tuple[int, ...] = (0, 1, 2, 3, 4)
-#: Kinds trained from scratch on the env's own action (the learner view applies).
-SCRATCH = ("ppo", "sac", "mappo")
-#: The learner view of the scratch kinds when ``TrainConfig.env`` is None
+#: The learner view of the kinds acting with the env's own action (registry
+#: families ``scratch`` and ``imitation``) when ``TrainConfig.env`` is None
 #: (:class:`masenv.clients.learner_view.LearnerOptions`): commands of +-2 (the
 #: designer's bound on the commands the task needs; see ``command_scale``) and
 #: the local consensus error with the filtered rates of xi, of the own output and
@@ -68,25 +59,10 @@ SCRATCH = ("ppo", "sac", "mappo")
 LEARNER_PRESET = LearnerOptions(
     command_scale=2.0, features=("xi", "xi_rate", "y_rate", "nb_rate")
 )
-#: Initial log-std per kind when ``PPOConfig.log_std_init`` is None.
-#: ppo: SB3's default 0 (std 1 in [-1, 1] units: explore the whole command range);
-#: residual: -2.5 (std 0.08 of beta): exploration small against the base
-#: controller's own command, as rl-zoo3 uses -2 .. -3.3 for continuous control and
-#: residual-RL recipes require (ecosystem notes 4.2).
-LOG_STD_INIT = {"ppo": 0.0, "residual": -2.5, "sac": -1.0, "mappo": 0.0}
-#: Critic warm-up rollouts per kind when ``PPOConfig.critic_warmup_rollouts`` is
-#: None: residual 2 (the value of the base controller is learned before the actor
-#: moves, residual policy learning [Silver et al. 2018]); ppo 0 (nothing to keep).
-CRITIC_WARMUP = {"ppo": 0, "residual": 2, "sac": 0, "mappo": 0}
-#: Discount per kind when ``PPOConfig.gamma`` is None. ppo: SB3's 0.99 (2 s at the
-#: 20 ms RL period). residual: 0.995 (4 s): the residual acts through the base
-#: controller's adaptation and its graph neighbours over seconds; with 0.99 the
-#: trained residuals improved the next second and lost over the 20 s window
-#: (issue 4 notes: validation RMS rose from 17.3 to 29.9 mm in 1M steps).
-GAMMA = {"ppo": 0.99, "residual": 0.995, "sac": 0.99, "mappo": 0.99}
-#: Model-selection rules (see ``TrainConfig.select``) and the default per kind.
-SELECT_KINDS: tuple[str, ...] = ("best", "best-tv", "last")
-SELECT_DEFAULT = {"ppo": "best", "residual": "best-tv", "sac": "best", "mappo": "best"}
+#: Model-selection rules (see ``TrainConfig.select``).
+SELECT_KINDS: tuple[str, ...] = registry.SELECT_RULES
+#: Registry ``algorithm`` of the learners whose hyper-parameters are ``sac.*``.
+SAC_ALGORITHM = "SAC"
 
 
 def _check(owner: str, name: str, ok: bool, problem: str) -> None:
@@ -136,8 +112,9 @@ class PPOConfig:
     minibatches the gradient steps cap end-to-end throughput at ~2k samples/s on
     the 2-core dev box; n_steps=256 per sub-env (10,240 samples per rollout with 8
     copies x 5 agents) and minibatches of 512 keep ten epochs at ~1.5 s per
-    rollout. ``None`` fields get kind-dependent defaults (:data:`LOG_STD_INIT`,
-    :data:`CRITIC_WARMUP`, :data:`GAMMA`).
+    rollout. ``None`` fields get the defaults of the run's kind
+    (:class:`agents.registry.Learner`: ``log_std_init``, ``critic_warmup``,
+    ``gamma``).
     """
 
     learning_rate: float = 3e-4
@@ -196,7 +173,7 @@ class SACConfig:
     ``buffer_size`` 1e6 transitions (SB3's), ``gradient_steps`` 2 per VecEnv step
     (each step adds B x N transitions: with 2 copies x 5 agents, one gradient step
     per 5 transitions), ``log_std_init`` -1 (SB3: -3 for gSDE only, 0 otherwise).
-    ``gamma`` None: :data:`GAMMA`.
+    ``gamma`` None: the SAC learner's (:mod:`agents.registry`).
     """
 
     learning_rate: float = 3e-4
@@ -262,8 +239,9 @@ class TrainConfig:
     Parameters
     ----------
     kind : str
-        ``"ppo"`` (from scratch) or ``"residual"`` (PPO residual over
-        ``residual.base``).
+        A learner's ``masenv train`` name (:func:`agents.registry.commands`):
+        ``"ppo"``, ``"sac"``, ``"mappo"`` (from scratch) or ``"residual"`` (PPO
+        residual over ``residual.base``).
     scenario : str
         Training scenario name.
     timesteps : int
@@ -307,7 +285,7 @@ class TrainConfig:
     policy_entries : tuple of str or None
         Observation blocks the policy reads (:mod:`agents.policy_input`); ``None``:
         the env's blocks except ``time``, plus every residual extra
-        (:func:`agents.ppo.default_entries`).
+        (:func:`agents.policy_input.default_entries`).
     max_neighbours : int
         Neighbour slots of the policy input: the policy then runs on any scenario
         of the same agent types whose agents have at most this many in-neighbours.
@@ -320,9 +298,9 @@ class TrainConfig:
     ppo : PPOConfig
         Hyper-parameters.
     residual : ResidualConfig
-        Residual settings (kind ``"residual"``).
+        Residual settings (residual kinds).
     sac : SACConfig
-        Hyper-parameters of kind ``"sac"``.
+        Hyper-parameters of the kinds whose registry ``algorithm`` is SAC.
     env : LearnerOptions or None
         The learner's view of the env (command scale, observation features, reward
         terms; :mod:`masenv.clients.learner_view`). ``None``: :data:`LEARNER_PRESET` for
@@ -356,9 +334,8 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         o = "TrainConfig"
-        _check(
-            o, "kind", self.kind in KINDS, f"one of {tuple(KINDS)}, got {self.kind!r}"
-        )
+        known = registry.commands()
+        _check(o, "kind", self.kind in known, f"one of {known}, got {self.kind!r}")
         try:  # a registered name or a scenario JSON file
             scenarios.resolve(self.scenario)
         except (TypeError, ValueError) as exc:
@@ -432,7 +409,7 @@ class TrainConfig:
         if self.env is not None and not isinstance(self.env, LearnerOptions):
             raise TypeError(f"{o}.env: expected LearnerOptions or None")
         if (
-            self.kind == "residual"
+            self.learner.is_residual
             and self.env is not None
             and not self.env.is_identity
         ):
@@ -442,36 +419,48 @@ class TrainConfig:
             )
 
     @property
+    def learner(self) -> registry.Learner:
+        """The registry entry of :attr:`kind`."""
+        return registry.by_command(self.kind)
+
+    @property
     def policy_kind(self) -> str:
-        """Bundle kind (``"ppo"`` or ``"ppo-residual"``)."""
-        return KINDS[self.kind]
+        """Bundle kind (e.g. ``"ppo"`` or ``"ppo-residual"``)."""
+        return self.learner.kind
 
     def resolved(self) -> TrainConfig:
-        """Copy with the kind-dependent ``None`` defaults of :class:`PPOConfig` set."""
+        """Copy with the kind-dependent ``None`` defaults set.
+
+        ``select`` and the ``ppo`` section take the defaults of the run's kind;
+        the ``sac`` section those of the run's kind if it trains SAC, else of the
+        first registered SAC learner (so ``config.json`` is complete either way).
+        """
         ppo = self.ppo
+        learner = self.learner
         top: dict[str, Any] = {}
         if self.select is None:
-            top["select"] = SELECT_DEFAULT[self.kind]
+            top["select"] = learner.select
         changes: dict[str, Any] = {}
         if ppo.gamma is None:
-            changes["gamma"] = GAMMA[self.kind]
+            changes["gamma"] = learner.gamma
         if ppo.log_std_init is None:
-            changes["log_std_init"] = LOG_STD_INIT[self.kind]
+            changes["log_std_init"] = learner.log_std_init
         if ppo.critic_warmup_rollouts is None:
-            changes["critic_warmup_rollouts"] = CRITIC_WARMUP[self.kind]
+            changes["critic_warmup_rollouts"] = learner.critic_warmup
         if ppo.vf_arch is None:
             changes["vf_arch"] = ppo.net_arch
         if changes:
             top["ppo"] = dataclasses.replace(ppo, **changes)
+        sac = _sac_learner(learner)
         sac_changes: dict[str, Any] = {}
         if self.sac.gamma is None:
-            sac_changes["gamma"] = GAMMA["sac"]
+            sac_changes["gamma"] = sac.gamma
         if self.sac.log_std_init is None:
-            sac_changes["log_std_init"] = LOG_STD_INIT["sac"]
+            sac_changes["log_std_init"] = sac.log_std_init
         if sac_changes:
             top["sac"] = dataclasses.replace(self.sac, **sac_changes)
         if self.env is None:
-            top["env"] = LEARNER_PRESET if self.kind in SCRATCH else LearnerOptions()
+            top["env"] = self.options
         return dataclasses.replace(self, **top) if top else self
 
     def section_default(self, name: str) -> Any:
@@ -485,7 +474,18 @@ class TrainConfig:
         """The learner view (resolved: :data:`LEARNER_PRESET` / the raw env)."""
         if self.env is not None:
             return self.env
-        return LEARNER_PRESET if self.kind in SCRATCH else LearnerOptions()
+        return LEARNER_PRESET if self.learner.acts_on_env_action else LearnerOptions()
+
+
+def _sac_learner(learner: registry.Learner) -> registry.Learner:
+    """Whose defaults fill the ``sac`` section: ``learner`` if it trains SAC, else
+    the first registered SAC learner (``learner`` if there is none)."""
+    if learner.algorithm == SAC_ALGORITHM:
+        return learner
+    return next(
+        (e for e in registry.LEARNERS.values() if e.algorithm == SAC_ALGORITHM),
+        learner,
+    )
 
 
 # ------------------------------------------------------------------ (de)serialise
@@ -521,7 +521,7 @@ def config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
                 flat.append((key, v))
 
     walk("", data)
-    return apply_overrides(TrainConfig(), flat)
+    return replace_dotted(TrainConfig(), flat)
 
 
 # ---------------------------------------------------------------------- overrides
@@ -618,10 +618,15 @@ def _replace_path(obj: Any, path: Sequence[str], value: Any, full: str) -> Any:
     return dataclasses.replace(obj, **{head: coerced})
 
 
-def apply_overrides(
+def replace_dotted(
     cfg: TrainConfig, overrides: Sequence[tuple[str, Any]] | Mapping[str, Any]
 ) -> TrainConfig:
-    """Apply dotted-path overrides (``("ppo.n_steps", 128)``) in order, validated.
+    """A copy of ``cfg`` with fields replaced by dotted path (``("ppo.n_steps",
+    128)``), in order, each value coerced to the field's type and validated.
+
+    Not :func:`masenv.simulator.config.apply_overrides` (flat scenario field names,
+    each found in its section): here every key is a full path into the nested
+    :class:`TrainConfig`.
 
     Raises
     ------
@@ -641,9 +646,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Arguments of ``masenv train``."""
     parser.add_argument(
         "kind",
-        choices=(*KINDS, "curve"),
-        help="ppo, sac, mappo (scratch), residual, or curve (plot the learning "
-        "curves of --runs)",
+        choices=(*registry.commands(), "curve"),
+        help="a registered learner (agents.registry: ppo, sac, mappo from "
+        "scratch, residual, ...) or curve (plot the learning curves of --runs)",
     )
     parser.add_argument(
         "--runs",

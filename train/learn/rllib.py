@@ -78,6 +78,7 @@ from ray.rllib.env.env_context import EnvContext
 from ray.rllib.env.multi_agent_env import MultiAgentEnv
 from ray.tune.registry import register_env
 
+from agents import registry
 from agents.policy_input import (
     FeatureStepper,
     PolicyInput,
@@ -86,6 +87,7 @@ from agents.policy_input import (
     entries_of,
 )
 from agents.rllib_policy import (
+    ENGINE,
     ModuleObsNormalizer,
     RllibPolicy,
     bundle_metadata,
@@ -98,7 +100,8 @@ from masenv.simulator.config import AGENT_KINDS, Scenario
 from masenv.simulator.core import BatchedCore
 from train.learn.config import TrainConfig, config_to_dict
 from train.learn.rllib_config import RllibSettings, settings_from_args
-from train.learn.sb3 import (
+from train.learn.selection import is_better, write_eval_csv
+from train.learn.shared import (
     TrainResult,
     config_from_args,
     evaluate_policy,
@@ -106,7 +109,6 @@ from train.learn.sb3 import (
     summary_lines,
     training_scenario,
 )
-from train.learn.selection import is_better, write_eval_csv
 
 __all__ = [
     "ENV_NAME",
@@ -283,9 +285,12 @@ def check_supported(cfg: TrainConfig, rl: RllibSettings) -> None:
         penalty, not SB3's early stop), a critic architecture other than the
         actor's, critic warm-up, or reward normalisation on the pettingzoo env.
     """
-    if cfg.kind != "ppo":
+    if ENGINE not in cfg.learner.engines:
+        known = tuple(
+            e.command for e in registry.LEARNERS.values() if ENGINE in e.engines
+        )
         raise ValueError(
-            f"TrainConfig.kind: --engine rllib trains 'ppo' only, got {cfg.kind!r}"
+            f"TrainConfig.kind: --engine rllib trains {known} only, got {cfg.kind!r}"
         )
     ppo = cfg.ppo
     problems = {

@@ -15,8 +15,9 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+from agents import registry
+
 __all__ = [
-    "ENGINES",
     "ENV_KINDS",
     "POLICY_MODES",
     "RllibSettings",
@@ -25,8 +26,6 @@ __all__ = [
     "settings_from_args",
 ]
 
-#: Training engines of ``masenv train``.
-ENGINES: tuple[str, ...] = ("sb3", "rllib")
 # : Env glue: ``batched`` = :class:`masenv.clients.rllib_env.RllibBatchedEnv` (B copies
 # in
 #: one compiled call, one RLlib agent per (copy, follower)); ``pettingzoo`` =
@@ -129,9 +128,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     group = parser.add_argument_group("engine (RLlib flags need the ray extra)")
     group.add_argument(
         "--engine",
-        choices=ENGINES,
-        default="sb3",
-        help="sb3 (Stable-Baselines3, default) or rllib (RLlib multi-agent PPO)",
+        choices=registry.engines(),
+        default=None,
+        help="sb3 (Stable-Baselines3) or rllib (RLlib multi-agent PPO); default: "
+        "the kind's first engine in agents.registry (sb3 for the shipped kinds)",
     )
     group.add_argument(
         "--num-env-runners",
@@ -182,8 +182,8 @@ RLLIB_FLAGS = (
 )
 
 
-def engine_of(args: argparse.Namespace) -> str:
-    """The engine of parsed ``masenv train`` arguments.
+def engine_of(args: argparse.Namespace, default: str = "sb3") -> str:
+    """The engine of parsed ``masenv train`` arguments (``default`` if unset).
 
     Raises
     ------
@@ -191,7 +191,7 @@ def engine_of(args: argparse.Namespace) -> str:
         If an RLlib-only flag is given without ``--engine rllib`` (it would be
         ignored silently otherwise).
     """
-    engine = str(getattr(args, "engine", "sb3"))
+    engine = str(getattr(args, "engine", None) or default)
     given = [f for f in RLLIB_FLAGS if getattr(args, f, None) is not None]
     if engine != "rllib" and given:
         flags = ", ".join("--" + f.replace("_", "-") for f in given)

@@ -1,38 +1,36 @@
-"""``masenv train ppo|residual``: PPO (from scratch or residual) on a scenario.
+"""``masenv train KIND`` on the SB3 engine: PPO or SAC (from scratch or residual).
 
 ``main(cfg)`` trains one policy and writes into ``cfg.out``::
 
     config.json          resolved TrainConfig (every default filled in)
     policy/              the selected bundle (TrainConfig.select)
     last/, best/         final bundle and best-so-far bundle
-    checkpoints/step_N/  periodic bundles (agents.ppo.LearnedPolicy.load)
+    checkpoints/step_N/  periodic bundles (agents.sb3_policy.LearnedPolicy.load)
     logs/progress.csv    SB3 scalars + eval/* control metrics (TensorBoard too)
     eval.csv             validation history: timesteps, mean RMS, per-agent RMS, TV(u)
     result.json          summary (timesteps, wall times, best and final metrics)
 
 The evaluation callback runs the current deterministic policy on held-out
-validation seeds with :func:`agents.ppo.rollout_learned` (plant-rate samples,
-common random numbers) and scores it with the benchmark's metrics
+validation seeds with :func:`agents.learned_rollout.rollout_learned` (plant-rate
+samples, common random numbers) and scores it with the benchmark's metrics
 (:func:`train.bench.benchmark.evaluate`, second half of the horizon): mean RMS tracking
-error, not only reward.
+error, not only reward. What the run does depends on the kind's registry entry
+(:mod:`agents.registry`): its family (a residual trains on
+:class:`agents.residual.ResidualCore`), its ``algorithm`` (PPO or SAC) and
+``central_critic``.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
-import datetime
-import hashlib
 import json
 import math
-import os
 import platform
 import shutil
-import subprocess
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -43,33 +41,29 @@ from stable_baselines3.common.callbacks import BaseCallback, CallbackList
 from stable_baselines3.common.logger import configure
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
-from agents.policies import Policy
+from agents import registry
 from agents.policy_input import PolicyInput
-from agents.ppo import (
-    BUNDLE_FILES,
-    LearnedPolicy,
-    build_ppo,
-    critic_only,
-    make_vec_env,
-    rollout_learned,
-)
 from agents.residual import ResidualConfig
 from agents.sac import build_sac
-from masenv import scenarios
-from masenv.simulator import metrics
-from masenv.simulator.config import Scenario
-from train.bench.benchmark import evaluate
+from agents.sb3_build import build_ppo, critic_only, make_vec_env
+from agents.sb3_policy import BUNDLE_FILES, LearnedPolicy
 from train.learn.config import (
+    SAC_ALGORITHM,
     PPOConfig,
     SACConfig,
     TrainConfig,
     add_arguments,
-    apply_overrides,
     config_to_dict,
-    parse_override,
 )
-from train.learn.rllib_config import engine_of
 from train.learn.selection import is_better, write_eval_csv
+from train.learn.shared import (
+    TrainResult,
+    config_from_args,
+    evaluate_policy,
+    provenance,
+    summary_lines,
+    training_scenario,
+)
 
 __all__ = [
     "ControlEvalCallback",
@@ -79,70 +73,13 @@ __all__ = [
     "evaluate_policy",
     "main",
     "plot_learning_curves",
+    "provenance",
     "summary_lines",
     "training_scenario",
 ]
 
 #: Learning-curve axes switch to a log scale when max/min exceeds this.
 LOG_SCALE_RANGE = 20.0
-
-
-@dataclass(slots=True)
-class TrainResult:
-    """Summary of one training run."""
-
-    out: Path
-    policy_path: Path
-    timesteps: int
-    wall_s: float
-    learn_s: float
-    history: list[dict[str, Any]] = field(default_factory=list)
-    best: dict[str, Any] | None = None
-    final: dict[str, Any] | None = None
-
-
-def training_scenario(cfg: TrainConfig) -> Scenario:
-    """The training scenario: ``cfg.scenario`` with the run's horizon and x0 jitter."""
-    scn = scenarios.resolve(cfg.scenario)
-    sim = dataclasses.replace(
-        scn.sim,
-        horizon=scn.sim.horizon if cfg.horizon is None else cfg.horizon,
-        x0_std=cfg.x0_std,
-    )
-    return scn.replace(sim=sim)
-
-
-def evaluate_policy(
-    policy: Policy,
-    scenario: str,
-    seeds: Sequence[int],
-    horizon: float,
-    x0_std: float,
-) -> dict[str, Any]:
-    """Benchmark metrics of a policy: mean RMS (over agents), per agent RMS, TV(u).
-
-    Returns
-    -------
-    dict
-        ``rms_mean``, ``rms`` (per agent), ``u_tv_mean``, ``u_tv`` (per agent),
-        ``diverged`` (count); RMS in output units; per-agent values are means
-        over seeds of the second-half metrics (nan for diverged seeds).
-    """
-    from train.bench.benchmark import bench_scenario
-
-    ro = rollout_learned(policy, scenario, seeds, horizon, x0_std)
-    scn = bench_scenario(scenario, horizon, x0_std)
-    window = metrics.default_window(np.array([0.0, horizon]))
-    per = evaluate(scn, ro, window)
-    rms = np.nanmean(per["rms"], axis=0) if np.isfinite(per["rms"]).any() else None
-    tv = np.nanmean(per["u_tv"], axis=0) if np.isfinite(per["u_tv"]).any() else None
-    return {
-        "rms_mean": math.nan if rms is None else float(np.mean(rms)),
-        "rms": [] if rms is None else [float(v) for v in rms],
-        "u_tv_mean": math.nan if tv is None else float(np.mean(tv)),
-        "u_tv": [] if tv is None else [float(v) for v in tv],
-        "diverged": int(ro.diverged.sum()),
-    }
 
 
 class ControlEvalCallback(BaseCallback):
@@ -188,7 +125,7 @@ class ControlEvalCallback(BaseCallback):
             venv,
             cfg.policy_kind,
             cfg.scenario,
-            cfg.residual if cfg.kind == "residual" else None,
+            cfg.residual if cfg.learner.is_residual else None,
             self.policy_input,
             train_config=_train_config_json(cfg),
             info={"timesteps": int(self.num_timesteps)},
@@ -252,63 +189,13 @@ class ControlEvalCallback(BaseCallback):
                 self._next_ckpt += cfg.checkpoint_freq
 
 
-def _git_commit() -> str | None:
-    return _git("rev-parse", "HEAD") or None
-
-
 def _train_config_json(cfg: TrainConfig) -> dict[str, Any]:
     data = config_to_dict(cfg)
     scn = training_scenario(cfg)
     data["period"] = (
-        cfg.residual.period_of(scn) if cfg.kind == "residual" else scn.sim.substeps
+        cfg.residual.period_of(scn) if cfg.learner.is_residual else scn.sim.substeps
     )
     return data
-
-
-def _git(*args: str) -> str | None:
-    try:
-        res = subprocess.run(
-            ["git", *args],
-            capture_output=True,
-            text=True,
-            check=True,
-            cwd=Path(__file__).resolve().parent,
-        )
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return res.stdout.strip()
-
-
-#: Packages whose sources are hashed into a model's provenance.
-PROVENANCE_PACKAGES = ("masenv", "controllers", "agents")
-
-
-def provenance(command: str | None = None) -> dict[str, Any]:
-    """Where a model comes from: command, commit, dirty files, code hashes.
-
-    The base controller may change without a commit while it is tuned, so the
-    SHA-256 of every source file a model depends on (the simulator, the
-    controllers, the agents) is recorded too: the kernels are split over many
-    modules, so a hand-kept list would miss one.
-    """
-    root = Path(__file__).resolve().parent.parent
-    files = sorted(f for pkg in PROVENANCE_PACKAGES for f in (root / pkg).rglob("*.py"))
-    status = _git("--no-optional-locks", "status", "--porcelain")
-    return {
-        "command": command,
-        "git_commit": _git_commit(),
-        "git_dirty": None if status is None else status.splitlines(),
-        "sha256": {
-            str(f.relative_to(root)): hashlib.sha256(f.read_bytes()).hexdigest()
-            for f in files
-            if f.exists()
-        },
-        "utc": datetime.datetime.now(datetime.timezone.utc).isoformat(
-            timespec="seconds"
-        ),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}",
-    }
 
 
 def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
@@ -337,7 +224,8 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
     (out / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=1) + "\n")
     scn = training_scenario(cfg)
     agents = [f"follower_{j}" for j in range(scn.size)]
-    residual: ResidualConfig | None = cfg.residual if cfg.kind == "residual" else None
+    learner = cfg.learner
+    residual: ResidualConfig | None = cfg.residual if learner.is_residual else None
     venv: VecEnv
     venv, policy_input = make_vec_env(
         cfg.policy_kind,
@@ -347,9 +235,10 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
         entries=cfg.policy_entries,
         max_neighbours=cfg.max_neighbours,
         options=cfg.options,
-        critic_state=cfg.kind == "mappo",
+        critic_state=learner.central_critic,
     )
-    hp: PPOConfig | SACConfig = cfg.sac if cfg.kind == "sac" else cfg.ppo
+    sac = learner.algorithm == SAC_ALGORITHM
+    hp: PPOConfig | SACConfig = cfg.sac if sac else cfg.ppo
     assert hp.gamma is not None  # resolved
     if hp.normalize_obs or hp.normalize_reward:
         venv = VecNormalize(
@@ -361,7 +250,7 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
         )
     seed = cfg.seed_offset + cfg.seed
     model: BaseAlgorithm
-    if cfg.kind == "sac":
+    if sac:
         model = build_sac(venv, cfg.sac.sb3_kwargs(), seed=seed)
     else:
         model = build_ppo(
@@ -529,7 +418,9 @@ def plot_learning_curves(
             k = int(np.flatnonzero(steps[order] == chosen)[-1])
             for ax, ys in ((ax_rms, rms), (ax_tv, tv)):
                 ax.plot(chosen, ys[k], marker="*", ms=12, color=line.get_color(), ls="")
-        if cfg["kind"] == "residual":  # step 0 is the base controller exactly
+        kind = cfg["kind"]
+        residual = kind in registry.commands() and registry.by_command(kind).is_residual
+        if residual:  # step 0 is the base controller exactly
             base = cfg["residual"]["base"]
             ax_rms.axhline(rms[0], color=line.get_color(), ls=":", lw=1)
             ax_rms.annotate(
@@ -569,43 +460,12 @@ def _selected_timesteps(root: Path) -> int | None:
 
 
 # ---------------------------------------------------------------------- CLI
-def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    """The :class:`TrainConfig` of parsed ``masenv train`` arguments."""
-    pairs: list[tuple[str, Any]] = [("kind", args.kind)]
-    flags = {
-        "scenario": args.scenario,
-        "timesteps": args.timesteps,
-        "seed": args.seed,
-        "n_envs": args.n_envs,
-        "out": args.out,
-        "horizon": args.horizon,
-    }
-    pairs += [(k, v) for k, v in flags.items() if v is not None]
-    if args.no_progress:
-        pairs.append(("progress_bar", False))
-    pairs += [parse_override(s) for s in args.set]
-    try:
-        return apply_overrides(TrainConfig(), pairs)
-    except TypeError as exc:
-        raise ValueError(str(exc)) from None
-
-
 def cli(args: argparse.Namespace) -> int:
-    """Entry point of ``masenv train`` (prints a short summary)."""
-    if args.kind == "curve":
-        runs = [r for r in args.runs.split(",") if r]
-        if not runs:
-            raise ValueError("curve: pass --runs DIR[,DIR...]")
-        labels = [s for s in args.labels.split(",") if s] or None
-        if labels is not None and len(labels) != len(runs):
-            raise ValueError("curve: --labels needs one label per run")
-        out = plot_learning_curves(runs, args.out or "learning_curve.png", labels)
-        print(f"wrote {out}")
-        return 0
-    if engine_of(args) == "rllib":  # the RLlib engine (ray extra)
-        from train.learn.rllib import cli as rllib_cli
+    """``masenv train KIND`` on the SB3 engine (prints a short summary).
 
-        return rllib_cli(args)
+    Called by :func:`train.learn.command.cli`, which handles ``curve`` and picks
+    the engine.
+    """
     cfg = config_from_args(args)
     if args.out is None and not any(s.startswith("out=") for s in args.set):
         cfg = dataclasses.replace(cfg, out=f"runs/{cfg.scenario}-{cfg.kind}")
@@ -617,18 +477,3 @@ def cli(args: argparse.Namespace) -> int:
     )
     print("\n".join(summary_lines(res)))
     return 0
-
-
-def summary_lines(res: TrainResult) -> list[str]:
-    """The validation line (start, best, final mean RMS) and the policy path."""
-    lines = []
-    if res.history:
-        first, best, final = res.history[0], res.best or {}, res.final or {}
-        lines.append(
-            f"validation mean RMS: start {1e3 * first['rms_mean']:.2f} mm, best "
-            f"{1e3 * best.get('rms_mean', math.nan):.2f} mm (at "
-            f"{best.get('timesteps', 0)}), final "
-            f"{1e3 * final.get('rms_mean', math.nan):.2f} mm"
-        )
-    lines.append(f"policy: {res.policy_path}")
-    return lines

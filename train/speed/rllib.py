@@ -40,7 +40,7 @@ from typing import Any
 import ray
 import torch
 
-from train.learn.config import TrainConfig, apply_overrides
+from train.learn.config import TrainConfig, replace_dotted
 from train.learn.rllib import build_algo_config, init_all_heads, training_scenario
 from train.learn.rllib_config import RllibSettings
 
@@ -54,7 +54,7 @@ class Sb3Case:
         from stable_baselines3.common.callbacks import BaseCallback
         from stable_baselines3.common.vec_env import VecNormalize
 
-        from agents.ppo import build_ppo, make_vec_env
+        from agents.sb3_build import build_ppo, make_vec_env
 
         scn = training_scenario(cfg)
         ppo = cfg.ppo
@@ -220,7 +220,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", default="results/rllib_speed.json")
     args = parser.parse_args(argv)
     torch.set_num_threads(1)
-    cfg = apply_overrides(
+    cfg = replace_dotted(
         TrainConfig(), {"kind": "ppo", "ppo.normalize_reward": False}
     ).resolved()
     wanted = {c for c in args.cases.split(",") if c}
