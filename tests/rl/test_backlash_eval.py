@@ -57,7 +57,7 @@ def test_gain_split_arithmetic(monkeypatch):
 def test_shipped_backlash_models_load_as_their_rows(scenario, row):
     assert row in benchmark.available_learned(scenario)
     path = benchmark.policy_path(scenario, row)
-    pol, _ = benchmark.load_policy(path)
+    pol, _ = benchmark.load_checked(path)
     assert benchmark.learned_row(pol) == row
     assert (path / "PROVENANCE.md").exists()
     size = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())

@@ -55,7 +55,7 @@ from masenv.simulator.config import Scenario
 from train.bench.benchmark import (
     bench_scenario,
     learned_row,
-    load_policy,
+    load_checked,
     parse_seeds,
 )
 from train.bench.decompose import (
@@ -144,7 +144,7 @@ def report(
     rows = {c: row(scn, c, seeds, horizon, window) for c in fair_rows()}
     loaded: dict[str, Any] = {}
     for path in policies:
-        pol, _ = load_policy(path)
+        pol, _ = load_checked(path)
         name = learned_row(pol)
         loaded[name] = pol
         rows[name] = row(scn, pol, seeds, horizon, window)
@@ -188,7 +188,7 @@ def sweep(
     window = metrics.default_window(np.array([0.0, horizon]))
     loaded = []
     for path in policies:
-        pol, _ = load_policy(path)
+        pol, _ = load_checked(path)
         loaded.append((learned_row(pol), pol))
     out: dict[str, Any] = {
         "scenario": "backlash-wide-drift",

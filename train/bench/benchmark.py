@@ -558,15 +558,15 @@ def bundle_digest(path: str | Path) -> str:
 
 
 @functools.lru_cache(maxsize=8)
-def _load_policy(path: str, digest: str) -> Any:
+def _cached_policy(path: str, digest: str) -> Any:
     """Load (once per process and bundle content) a learned policy bundle."""
     del digest  # part of the cache key only
-    from agents.policies import load_policy as load_bundle
+    from agents.policies import load_policy
 
-    return load_bundle(path)
+    return load_policy(path)
 
 
-def load_policy(path: str | Path, option: str = "--policy") -> tuple[Any, str]:
+def load_checked(path: str | Path, option: str = "--policy") -> tuple[Any, str]:
     """Load a policy bundle before any simulation; return it and its digest.
 
     Any failure (missing files, truncated zip, bad metadata) becomes a
@@ -579,7 +579,7 @@ def load_policy(path: str | Path, option: str = "--policy") -> tuple[Any, str]:
         )
     try:
         digest = bundle_digest(root)
-        return _load_policy(str(root.resolve()), digest), digest
+        return _cached_policy(str(root.resolve()), digest), digest
     except ImportError as exc:
         raise BenchError(
             f"{path}: learned policies need the 'rl' extra ({exc})", option
@@ -691,7 +691,7 @@ def _learned_bundle(cfg: BenchConfig, kind: str, base: Scenario) -> tuple[str, s
             f"{kind}: no shipped policy for scenario {base.name!r}; pass a bundle",
             "--policy",
         )
-    pol, digest = load_policy(path)
+    pol, digest = load_checked(path)
     if learned_row(pol) != kind:
         raise BenchError(
             f"{path} holds a {learned_row(pol)!r} policy, not {kind!r}", "--policy"
@@ -741,7 +741,7 @@ def run_task(task: BenchTask) -> TaskResult:
         from agents.learned_rollout import rollout_learned
 
         torch.set_num_threads(1)
-        pol = _load_policy(task.policy, task.policy_digest)
+        pol = _cached_policy(task.policy, task.policy_digest)
         ro = rollout_learned(pol, base, task.seeds, task.horizon, x0_std=task.x0_std)
     else:
         ctx = controllers.ControlContext.from_scenario(scn)
@@ -1398,7 +1398,7 @@ def policy_args(paths: Sequence[str]) -> dict[str, str]:
     """
     out: dict[str, str] = {}
     for path in paths:
-        pol, _ = load_policy(path)
+        pol, _ = load_checked(path)
         kind = learned_row(pol)
         if kind in out:
             raise BenchError(
