@@ -126,10 +126,10 @@ DEFAULT_CONTROLLERS = ("atcbaic", "atcbaic-nocomp", "lk", "dsc", "pid")
 #: read live (a kind registered later is a row too).
 LEARNED = registry.BENCH_ROWS
 #: Shipped trained policies: ``models/<scenario>/<kind>/``.
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 #: Golden-metrics file guarded by tests/regression (regenerated only explicitly).
 GOLDEN_PATH = (
-    Path(__file__).resolve().parent.parent
+    Path(__file__).resolve().parents[2]
     / "tests"
     / "regression"
     / "golden_metrics.json"
