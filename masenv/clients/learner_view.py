@@ -145,8 +145,9 @@ class LearnerOptions:
         (:func:`controllers.compensator.compensate`, built from
         ``Scenario.nominal[j].actuator``, never the true actuator). Nominal
         knowledge the scripted controllers get too, so it stays a fair option.
-        The controllers layer owns the inverse: :func:`agents.learned_rollout.learner_view`
-        wraps the core with :class:`agents.actuator_inverse.InverseStepper`, and
+        The controllers layer owns the inverse:
+        :func:`agents.learned_rollout.learner_view` wraps the core with
+        :class:`agents.actuator_inverse.InverseStepper`, and
         :class:`LearnerStepper` refuses a stepper that does not apply it.
         Default False (the policy commands the motor directly).
     """

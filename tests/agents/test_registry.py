@@ -117,7 +117,8 @@ def test_every_loader_module_has_load_bundle_and_every_engine_a_trainer() -> Non
     for learner in registry.LEARNERS.values():
         for _, module in learner.loaders:
             spec = importlib.util.find_spec(module)  # without importing ray/torch
-            assert spec is not None and spec.origin is not None, module
+            assert spec is not None, module
+            assert spec.origin is not None, module
             tree = ast.parse(Path(spec.origin).read_text())
             names = {n.name for n in tree.body if isinstance(n, ast.FunctionDef)}
             assert "load_bundle" in names, module
@@ -201,5 +202,6 @@ def test_a_registered_kind_is_loaded_and_benched(fake_learner, tmp_path) -> None
         rms.append(res.metrics["rms"])
     pol = fake_learner["loaded"][-1]
     assert pol.calls > 0  # the bench acted with the loaded policy
-    assert np.isfinite(rms[0]).all() and np.isfinite(rms[1]).all()
+    assert np.isfinite(rms[0]).all()
+    assert np.isfinite(rms[1]).all()
     assert not np.array_equal(rms[0], rms[1])  # and its actions reached the plant
