@@ -129,10 +129,7 @@ LEARNED = registry.BENCH_ROWS
 MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 #: Golden-metrics file guarded by tests/regression (regenerated only explicitly).
 GOLDEN_PATH = (
-    Path(__file__).resolve().parents[2]
-    / "tests"
-    / "regression"
-    / "golden_metrics.json"
+    Path(__file__).resolve().parents[2] / "tests" / "regression" / "golden_metrics.json"
 )
 #: Settings of the golden run: short horizon so the regression test stays quick.
 GOLDEN_HORIZON = 10.0
