@@ -43,6 +43,7 @@ __all__ = [
     "LINEAR_FORMAT",
     "LinearPolicy",
     "linear_actions",
+    "load_bundle",
     "std_from_moments",
     "zero_policy_norm",
 ]
@@ -331,3 +332,8 @@ def std_from_moments(
     mean = total / c
     std = np.sqrt(np.maximum(sq / c - mean**2, 0.0))
     return np.where(std > MIN_STD, std, 1.0)  # a constant input is left unscaled
+
+
+def load_bundle(path: str | Path) -> LinearPolicy:
+    """The registry's loader entry point: :meth:`LinearPolicy.load`."""
+    return LinearPolicy.load(path)

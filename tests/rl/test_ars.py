@@ -8,9 +8,9 @@ import json
 import numpy as np
 import pytest
 
+from agents.learned_rollout import rollout_learned
 from agents.linear_policy import LinearPolicy, linear_actions
 from agents.policies import load_policy
-from agents.ppo import rollout_learned
 from train.bench import benchmark
 from train.learn.ars import DIVERGED_COST, ArsConfig, episode_cost, train
 

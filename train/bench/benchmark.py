@@ -29,7 +29,7 @@ bench here and any distributed executor (a Ray sweep runs exactly these tasks)::
   seed, so the per-seed results do not depend on the chunk size.
 * :func:`merge` assembles the document from results in any order and refuses
   duplicates, unknown and missing tasks.
-* :func:`write` writes ``results.json`` (strict JSON: NaN as ``null``; nested
+* :func:`write` writes ``results.json`` (nested
   ``controllers.<name>.agents.<agent>.<metric> = {mean, std, per_seed}``),
   ``results.md`` (the table and the paper-claim lines), ``results.csv`` (long
   format) and PNG figures into a staging directory and moves it into place
@@ -41,7 +41,7 @@ delays, initial conditions) is drawn from the env's own generator at reset or fr
 its counter-based stream, independently of the actions, so every controller sees
 the same realisations for the same seed.
 
-Multi-sine leaders: each component is fitted (docs/model.md §11); the per-component
+Multi-sine leaders: each component is fitted (method-spec 5.2); the per-component
 lags and amplitude ratios are reported as ``phase_lag_deg@<omega>`` /
 ``amplitude_ratio@<omega>`` (and tabulated), and ``phase_lag_deg`` is the lag at the
 dominant (largest-amplitude) component.
@@ -68,6 +68,7 @@ from typing import Any
 import numpy as np
 
 import controllers
+from agents import registry
 from agents.rollout import BENCH_X0_STD, Rollout, rollout
 from agents.scripted import ScriptedPolicy
 from masenv import scenarios
@@ -117,20 +118,18 @@ METRICS = (
     "u_tv",
     "sat_frac",
 )
-#: Controllers compared by default (the paper's scheme and its baselines).
+#: Controllers compared by default (issue 3 section 4).
 DEFAULT_CONTROLLERS = ("atcbaic", "atcbaic-nocomp", "lk", "dsc", "pid")
 #: Rows filled by learned policies, loaded from :data:`MODELS_DIR` (the row of a
 #: bundle is its kind, ``ppo-residual-nocomp`` for a residual on the uncompensated
-#: base: :func:`learned_row`).
-LEARNED = ("ppo", "ppo-residual", "ppo-residual-nocomp", "sac", "mappo", "ars")
+#: base: :func:`learned_row`): every kind of the learner registry and its variants,
+#: read live (a kind registered later is a row too).
+LEARNED = registry.BENCH_ROWS
 #: Shipped trained policies: ``models/<scenario>/<kind>/``.
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 #: Golden-metrics file guarded by tests/regression (regenerated only explicitly).
 GOLDEN_PATH = (
-    Path(__file__).resolve().parent.parent
-    / "tests"
-    / "regression"
-    / "golden_metrics.json"
+    Path(__file__).resolve().parents[2] / "tests" / "regression" / "golden_metrics.json"
 )
 #: Settings of the golden run: short horizon so the regression test stays quick.
 GOLDEN_HORIZON = 10.0
@@ -306,21 +305,6 @@ def evaluate(
         for m in names:
             out[m][s] = res[m]
     return out
-
-
-def strict_json(obj: Any) -> Any:
-    """``obj`` with every non-finite float replaced by ``None`` (JSON ``null``).
-
-    Standard JSON has no NaN or infinity; a diverged row's metrics are NaN, so
-    ``results.json`` writes them as ``null`` and stays readable by strict parsers.
-    """
-    if isinstance(obj, float):
-        return obj if math.isfinite(obj) else None
-    if isinstance(obj, dict):
-        return {k: strict_json(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [strict_json(v) for v in obj]
-    return obj
 
 
 # ------------------------------------------------------------------------- tasks
@@ -571,15 +555,15 @@ def bundle_digest(path: str | Path) -> str:
 
 
 @functools.lru_cache(maxsize=8)
-def _load_policy(path: str, digest: str) -> Any:
+def _cached_policy(path: str, digest: str) -> Any:
     """Load (once per process and bundle content) a learned policy bundle."""
     del digest  # part of the cache key only
-    from agents.policies import load_policy as load_bundle
+    from agents.policies import load_policy
 
-    return load_bundle(path)
+    return load_policy(path)
 
 
-def load_policy(path: str | Path, option: str = "--policy") -> tuple[Any, str]:
+def load_checked(path: str | Path, option: str = "--policy") -> tuple[Any, str]:
     """Load a policy bundle before any simulation; return it and its digest.
 
     Any failure (missing files, truncated zip, bad metadata) becomes a
@@ -592,7 +576,7 @@ def load_policy(path: str | Path, option: str = "--policy") -> tuple[Any, str]:
         )
     try:
         digest = bundle_digest(root)
-        return _load_policy(str(root.resolve()), digest), digest
+        return _cached_policy(str(root.resolve()), digest), digest
     except ImportError as exc:
         raise BenchError(
             f"{path}: learned policies need the 'rl' extra ({exc})", option
@@ -704,7 +688,7 @@ def _learned_bundle(cfg: BenchConfig, kind: str, base: Scenario) -> tuple[str, s
             f"{kind}: no shipped policy for scenario {base.name!r}; pass a bundle",
             "--policy",
         )
-    pol, digest = load_policy(path)
+    pol, digest = load_checked(path)
     if learned_row(pol) != kind:
         raise BenchError(
             f"{path} holds a {learned_row(pol)!r} policy, not {kind!r}", "--policy"
@@ -751,10 +735,10 @@ def run_task(task: BenchTask) -> TaskResult:
             )
         import torch
 
-        from agents.ppo import rollout_learned
+        from agents.learned_rollout import rollout_learned
 
         torch.set_num_threads(1)
-        pol = _load_policy(task.policy, task.policy_digest)
+        pol = _cached_policy(task.policy, task.policy_digest)
         ro = rollout_learned(pol, base, task.seeds, task.horizon, x0_std=task.x0_std)
     else:
         ctx = controllers.ControlContext.from_scenario(scn)
@@ -873,7 +857,7 @@ def claims(per: dict[str, dict[str, np.ndarray]]) -> dict[str, float]:
     * ``phase_lag_reduction_vs_pid``: 1 - |lag(atcbaic)|/|lag(pid)| (paper: 20 %);
     * ``rms_ratio_dsc_vs_atcbaic``: RMS(dsc)/RMS(atcbaic) at equal filter constant;
     * ``rms_improvement_<learned>_vs_atcbaic``: 1 - mean RMS / mean RMS(atcbaic)
-      (the residual's target: >= 30 % on backlash-mismatch), and
+      (issue 4 target for the residual: >= 30 % on backlash-mismatch), and
       ``tv_ratio_<learned>_vs_atcbaic``: mean TV(u) / mean TV(u) of atcbaic.
     """
 
@@ -1152,9 +1136,7 @@ def write(
     with RunDirectory(out, "bench", command=doc.get("command", "")) as run_dir:
         doc = {**doc, "run_id": run_dir.run_id}
         stage = run_dir.path
-        (stage / "results.json").write_text(
-            json.dumps(strict_json(doc), indent=1, allow_nan=False)
-        )
+        (stage / "results.json").write_text(json.dumps(doc, indent=1))
         table = markdown_table(doc)
         extra = ""
         if "decomposition" in doc:
@@ -1413,7 +1395,7 @@ def policy_args(paths: Sequence[str]) -> dict[str, str]:
     """
     out: dict[str, str] = {}
     for path in paths:
-        pol, _ = load_policy(path)
+        pol, _ = load_checked(path)
         kind = learned_row(pol)
         if kind in out:
             raise BenchError(

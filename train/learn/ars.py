@@ -57,6 +57,7 @@ from typing import Any
 
 import numpy as np
 
+from agents.learned_rollout import eval_scenario, learner_view
 from agents.linear_policy import (
     KIND_BLOCK,
     LinearPolicy,
@@ -65,7 +66,6 @@ from agents.linear_policy import (
     zero_policy_norm,
 )
 from agents.policy_input import PolicyInput, entries_of
-from agents.ppo import eval_scenario, learner_view
 from agents.rollout import BENCH_X0_STD
 from controllers.inverse import SHARED_EPS_INV
 from masenv import scenarios
