@@ -14,6 +14,8 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING, Any
 
+# first: numba's cache locators and compile notice before any kernel is decorated
+import masenv.jitcache  # noqa: F401
 from masenv import scenarios
 from masenv.config import Scenario
 from masenv.env import ConsensusEnv, env, parallel_env

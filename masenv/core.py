@@ -331,8 +331,9 @@ class BatchedCore:
     ) -> tuple[FloatArray, dict[str, FloatArray]]:
         """Run ``n_steps`` env steps with a packed compiled controller in the loop.
 
-        The whole loop runs in one compiled call (:func:`masenv.kernels.closed_loop`)
-        and is bit-identical to alternating ``controller.act(obs)`` and
+        The whole loop runs in one compiled call (the loop of
+        :func:`masenv.kernels.closed_loop_for` for the controller's kernel), cached
+        on disk, and is bit-identical to alternating ``controller.act(obs)`` and
         :meth:`step` from Python.
 
         Parameters
@@ -374,8 +375,8 @@ class BatchedCore:
         rew_sum = np.zeros((b, n))
         actions = np.zeros((b, n, self.action_dim))
         bufs = self.buffers
-        self.tick = K.closed_loop(
-            controller.kernel,
+        loop = K.closed_loop_for(controller.kernel)
+        self.tick = loop(
             n_steps,
             self.tick,
             bufs.pf,

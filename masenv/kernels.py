@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import types
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 from numba import njit, prange
@@ -97,7 +98,7 @@ __all__ = [
     "EV_STEP",
     "Params",
     "State",
-    "closed_loop",
+    "closed_loop_for",
     "core_step",
     "core_step_parallel",
     "observe_env",
@@ -213,12 +214,7 @@ def observe_env(
     observe(P, S, b, obs)
 
 
-# not cached: numba's cache index cannot pickle the types of dispatcher arguments
-# once the dispatcher of an earlier process is gone ("underlying object has
-# vanished"); compiling this small loop costs ~1 s per process and controller.
-@njit(cache=False, error_model="numpy")
-def closed_loop(
-    kernel: Callable[..., None],  # dispatcher: kernel(obs, out, state, ticks, par, cfg)
+def _closed_loop(
     n_steps: int,
     tick: int,
     pf: np.ndarray,
@@ -238,24 +234,14 @@ def closed_loop(
     rec_u: np.ndarray,
     rec_w: np.ndarray,
 ) -> int:
-    """``n_steps`` env steps with a compiled controller in the loop; returns tick.
-
-    Each step: ``kernel`` maps the current observations ``obs`` (float32, exactly
-    what an agent observes) to ``actions``; ``residual`` (B, N) is added to the
-    command entry and clipped to [-1, 1] (all zeros: the controller alone, exactly);
-    then one :func:`core_step`. Rewards are summed into ``rew_sum``; if ``rec_y`` has
-    ``n_steps`` rows, true outputs, commands and actuator outputs are recorded.
-    Equivalent, bit for bit, to calling the controller and :func:`core_step` from
-    Python in turn, without the per-step dispatch cost. Actions that are not finite
-    (a controller fault) are replaced by 0 for that agent.
-    """
+    """Template of the fused loop; :func:`closed_loop_for` binds ``_kernel``."""
     record = rec_y.shape[0] >= n_steps
     P = A.params(pf, pi)
     S = A.state(sf, si, pi)
     n_agents = P.n_agents
     n_chunks = S.scratch.shape[0]
     for k in range(n_steps):
-        kernel(obs, actions, c_state, c_ticks, c_par, c_cfg)
+        _kernel(obs, actions, c_state, c_ticks, c_par, c_cfg)
         for b in range(actions.shape[0]):
             for j in range(n_agents):
                 a = actions[b, j, 0] + residual[b, j]
@@ -275,6 +261,82 @@ def closed_loop(
                     rec_u[k, b, j] = S.ag[AG_U, j, b]
                     rec_w[k, b, j] = S.ag[AG_W, j, b]
     return tick
+
+
+def _no_kernel(*args: object) -> None:
+    """Placeholder of ``_kernel`` in the module namespace (never compiled)."""
+    raise RuntimeError("closed-loop template called without a controller kernel")
+
+
+#: The controller kernel the template calls; rebound in each specialisation's globals.
+_kernel: Callable[..., None] = _no_kernel
+#: Specialisations built so far, by the kernel's module and qualified name.
+_LOOPS: dict[tuple[str, str], Any] = {}
+
+
+def closed_loop_for(kernel: Any) -> Any:
+    """The fused closed loop compiled for controller ``kernel`` (one per kernel).
+
+    ``loop(n_steps, tick, pf, pi, sf, si, obs, rew, c_state, c_ticks, c_par, c_cfg,
+    actions, residual, rew_sum, rec_y, rec_u, rec_w) -> tick`` runs ``n_steps`` env
+    steps with the compiled controller in the loop. Each step: ``kernel(obs,
+    actions, c_state, c_ticks, c_par, c_cfg)`` maps the current observations
+    ``obs`` (float32, exactly what an agent observes) to ``actions``; ``residual``
+    (B, N) is added to the command entry and clipped to [-1, 1] (all zeros: the
+    controller alone, exactly); then one :func:`core_step`. Rewards are summed into
+    ``rew_sum``; if ``rec_y`` has ``n_steps`` rows, true outputs, commands and
+    actuator outputs are recorded. Equivalent, bit for bit, to calling the
+    controller and :func:`core_step` from Python in turn, without the per-step
+    dispatch cost. Actions that are not finite (a controller fault) are replaced by
+    0 for that agent.
+
+    The controller is a global of the specialisation, not an argument: numba can
+    then cache the loop on disk (a dispatcher argument's type cannot be restored
+    from the cache index in a new process). Each specialisation is a renamed copy of
+    the template whose ``_kernel`` is the controller, so its cache entries are its
+    own.
+
+    Parameters
+    ----------
+    kernel : numba dispatcher
+        A module-level ``@njit`` function ``kernel(obs, out, state, ticks, par,
+        cfg)`` (see :class:`controllers.base.PackedController`).
+
+    Returns
+    -------
+    numba dispatcher
+        The cached, compiled loop.
+
+    Raises
+    ------
+    TypeError
+        If ``kernel`` is not a numba dispatcher of a named module-level function.
+    """
+    py_func = getattr(kernel, "py_func", None)
+    module = getattr(py_func, "__module__", None)
+    qualname = getattr(py_func, "__qualname__", None)
+    if not callable(kernel) or module is None or qualname is None:
+        raise TypeError(
+            f"closed_loop_for: kernel must be a numba dispatcher, got {kernel!r}"
+        )
+    if "<locals>" in qualname:
+        raise TypeError(
+            f"closed_loop_for: kernel {qualname!r} must be a module-level function"
+        )
+    key = (module, qualname)
+    loop = _LOOPS.get(key)
+    if loop is None:
+        name = "closed_loop__" + f"{module}__{qualname}".replace(".", "_")
+        scope = dict(globals())
+        scope["_kernel"] = kernel
+        func = types.FunctionType(
+            _closed_loop.__code__.replace(co_name=name), scope, name
+        )
+        func.__qualname__ = name
+        func.__doc__ = closed_loop_for.__doc__
+        loop = njit(cache=True, error_model="numpy")(func)
+        _LOOPS[key] = loop
+    return loop
 
 
 @njit(cache=True)

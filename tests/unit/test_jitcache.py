@@ -1,0 +1,183 @@
+"""numba's on-disk cache: keyed on the dependencies, reused by new processes, announced.
+
+The processes here are real subprocesses (a new interpreter is the only way to see
+what is loaded from disk and what is compiled). The package ``pkgx`` written into a
+temporary directory is registered as a project root; its kernel inlines a helper
+from another file, the case numba's own cache key (the defining file's text) misses.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from masenv import jitcache
+
+HELPER = """
+from numba import njit
+
+SCALE = {scale}
+
+
+@njit(cache=True, inline="always")
+def scaled(x):
+    return SCALE * x
+"""
+
+KERNEL = """
+from numba import njit
+
+from pkgx.helper import scaled
+
+
+@njit(cache=True)
+def offset(x):
+    return x + 1.0
+
+
+@njit(cache=True)
+def kern(x):
+    return offset(scaled(x))
+"""
+
+RUN_PKGX = """
+import json, sys
+from masenv import jitcache
+jitcache.add_root(sys.argv[1])
+sys.path.insert(0, sys.argv[2])
+from pkgx import kern as k
+value = k.kern(2.0)
+stats = {{d.py_func.__name__: [sum(d.stats.cache_hits.values()),
+                              sum(d.stats.cache_misses.values())]
+         for d in (k.kern, k.offset)}}
+print(json.dumps({{"value": value, "stats": stats}}))
+"""
+
+
+def _env(cache: Path) -> dict[str, str]:
+    env = dict(os.environ)
+    env["NUMBA_CACHE_DIR"] = str(cache)
+    return env
+
+
+def _write_pkg(base: Path, scale: float) -> Path:
+    pkg = base / "pkgx"
+    pkg.mkdir(exist_ok=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "helper.py").write_text(HELPER.format(scale=scale))
+    (pkg / "kern.py").write_text(KERNEL)
+    return pkg
+
+
+def _run_pkgx(base: Path, cache: Path) -> tuple[dict[str, Any], str]:
+    script = textwrap.dedent(RUN_PKGX.format())
+    proc = subprocess.run(
+        [sys.executable, "-c", script, str(base / "pkgx"), str(base)],
+        env=_env(cache),
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    return json.loads(proc.stdout.strip().splitlines()[-1]), proc.stderr
+
+
+def test_digest_changes_with_any_edit_and_only_then(tmp_path: Path) -> None:
+    pkg = _write_pkg(tmp_path, 2.0)
+    first = jitcache.dependency_digest([pkg])
+    assert jitcache.dependency_digest([pkg]) == first
+    (pkg / "helper.py").write_text(HELPER.format(scale=3.0))  # same size
+    edited = jitcache.dependency_digest([pkg])
+    assert edited != first
+    (pkg / "extra.py").write_text("X = 1\n")
+    assert jitcache.dependency_digest([pkg]) not in (first, edited)
+
+
+def test_new_process_loads_and_an_inlined_helper_edit_recompiles(
+    tmp_path: Path,
+) -> None:
+    cache = tmp_path / "cache"
+    _write_pkg(tmp_path, 2.0)
+    out, err = _run_pkgx(tmp_path, cache)
+    assert out["value"] == 5.0
+    assert out["stats"] == {"kern": [0, 1], "offset": [0, 1]}  # compiled
+    assert err.count("masenv: compiling numba kernels") == 1  # one line, once
+    out, err = _run_pkgx(tmp_path, cache)
+    # loaded from disk; the loaded kern holds offset's code, so offset is not needed
+    assert out["stats"] == {"kern": [1, 0], "offset": [0, 0]}
+    assert "compiling" not in err  # a cache load is silent
+    # edit only the helper that kern inlines: kern.py's text is unchanged
+    (tmp_path / "pkgx" / "helper.py").write_text(HELPER.format(scale=3.0))
+    out, err = _run_pkgx(tmp_path, cache)
+    assert out["value"] == 7.0  # not the stale 5.0
+    assert out["stats"]["kern"] == [0, 1]
+    assert err.count("masenv: compiling numba kernels") == 1
+
+
+def test_add_root_rejects_a_missing_directory(tmp_path: Path) -> None:
+    before = jitcache.roots()
+    with pytest.raises(ValueError, match="add_root: path"):
+        jitcache.add_root(tmp_path / "missing")
+    assert jitcache.roots() == before
+
+
+def test_project_files_use_the_dependency_locator() -> None:
+    from masenv import kernels
+
+    dispatcher: Any = kernels.scan_actions
+    locator = dispatcher._cache._impl.locator
+    assert isinstance(locator, jitcache._DependencyStampMixin)
+    stamp = locator.get_source_stamp()
+    assert stamp[1] == jitcache.dependency_digest()
+
+
+RUN_LOOP = """
+import gc, json
+import numpy as np
+from numba.core.registry import CPUDispatcher
+import masenv
+from masenv import jitcache, kernels
+from masenv.core import BatchedCore
+import controllers
+from controllers.base import ControlContext
+
+scn = masenv.scenarios.get("default")
+core = BatchedCore(scn, num_envs=1)
+core.reset([0])
+ctl = controllers.make("{name}", ControlContext.from_scenario(scn))
+ctl.reset(1)
+core.run_closed_loop(ctl, 2)
+loop = kernels.closed_loop_for(ctl.kernel)
+misses = {{}}
+for d in gc.get_objects():
+    if isinstance(d, CPUDispatcher) and jitcache.project_root_of(
+        d.py_func.__code__.co_filename
+    ):
+        n = sum(d.stats.cache_misses.values())
+        if n:
+            misses[d.py_func.__qualname__] = n
+print(json.dumps({{"loop_hits": sum(loop.stats.cache_hits.values()),
+                  "loop_misses": sum(loop.stats.cache_misses.values()),
+                  "misses": misses}}))
+"""
+
+
+@pytest.mark.parametrize("name", ["pid"])
+def test_fresh_process_loads_the_fused_closed_loop_from_disk(name: str) -> None:
+    # the test session's own cache: the first run may compile, the second must not
+    script = RUN_LOOP.format(name=name)
+    for _ in range(2):
+        proc = subprocess.run(
+            [sys.executable, "-c", script], capture_output=True, text=True, check=True
+        )
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert out["loop_misses"] == 0
+    assert out["loop_hits"] == 1
+    assert out["misses"] == {}  # nothing of the project compiled in a new process
+    assert "compiling" not in proc.stderr
