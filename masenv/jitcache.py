@@ -28,7 +28,6 @@ import hashlib
 import importlib.util
 import os
 import sys
-import time
 from collections.abc import Iterable
 from pathlib import Path
 from typing import Any, TextIO
@@ -39,6 +38,7 @@ __all__ = [
     "COMPILE_NOTICE",
     "PROJECT_PACKAGES",
     "add_root",
+    "compile_count",
     "dependency_digest",
     "install",
     "project_root_of",
@@ -50,8 +50,8 @@ PROJECT_PACKAGES = ("masenv", "controllers", "agents")
 #: The line written to stderr at the first real compile of a process; formatted with
 #: the name of the function being compiled.
 COMPILE_NOTICE = (
-    "masenv: compiling numba kernels ({name}, ...); a first run on an empty cache "
-    "takes about 1-2 CPU-minutes, later processes load them from disk"
+    "masenv: compiling the simulator/controller kernels with numba (first: {name}); "
+    "on an empty cache this takes about 1-2 CPU-minutes, later runs load it from disk"
 )
 #: Source files taken into the digest.
 _SOURCE_SUFFIX = ".py"
@@ -203,26 +203,28 @@ _LOCATORS = (_UserProvidedDeps, _InTreeDeps, _UserWideDeps)
 
 
 class _CompileNotice(event.Listener):
-    """Writes :data:`COMPILE_NOTICE` at the first compile of a project function."""
+    """Counts real compiles of project functions; announces the first one.
+
+    Writes :data:`COMPILE_NOTICE` to stderr at the first compile of a process.
+    """
 
     def __init__(self, stream: TextIO | None = None) -> None:
         self.stream = stream
-        self.fired = False
-        self.started = 0.0
+        self.count = 0
 
     def on_start(self, ev: event.Event) -> None:
-        """Print the notice if this is the process's first project compile."""
-        if self.fired:
-            return
+        """Count a project compile; print the notice if it is the first."""
         data = ev.data or {}
         func = getattr(data.get("dispatcher"), "py_func", None)
         code = getattr(func, "__code__", None)
         if code is None or project_root_of(code.co_filename) is None:
             return
-        self.fired = True
-        self.started = time.perf_counter()
+        self.count += 1
+        if self.count > 1:
+            return
         stream = self.stream if self.stream is not None else sys.stderr
-        name = getattr(func, "__qualname__", "?")
+        module = getattr(func, "__module__", "?").rpartition(".")[2]
+        name = f"{module}.{getattr(func, '__qualname__', '?')}"
         print(COMPILE_NOTICE.format(name=name), file=stream, flush=True)
 
     def on_end(self, ev: event.Event) -> None:
@@ -231,6 +233,15 @@ class _CompileNotice(event.Listener):
 
 _NOTICE = _CompileNotice()
 _installed = False
+
+
+def compile_count() -> int:
+    """Real compiles (not cache loads) of project functions in this process so far.
+
+    One per function and signature, the functions a compiled caller pulls in
+    included.
+    """
+    return _NOTICE.count
 
 
 def install() -> None:

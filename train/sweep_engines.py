@@ -24,6 +24,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from masenv import jitcache
 from masenv.validation import check_int
 from train import benchmark
 from train.benchmark import BenchError, BenchTask, TaskResult
@@ -68,6 +69,7 @@ def execute(task_data: Mapping[str, Any]) -> tuple[TaskResult, TaskStats]:
     against its content (a worker with another masenv version fails here).
     """
     start, cpu = time.time(), time.process_time()
+    compiles = jitcache.compile_count()
     task = BenchTask.from_dict(task_data)
     result = benchmark.run_task(task)
     stats = TaskStats(
@@ -78,6 +80,7 @@ def execute(task_data: Mapping[str, Any]) -> tuple[TaskResult, TaskStats]:
         pid=os.getpid(),
         node=_node_id(),
         fingerprint=code_fingerprint(),
+        compiles=jitcache.compile_count() - compiles,
     )
     return result, stats
 

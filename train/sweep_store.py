@@ -99,6 +99,9 @@ class TaskStats:
         Ray node id of the worker (``"local"`` in the local engine).
     fingerprint : str
         :func:`code_fingerprint` of the worker.
+    compiles : int
+        numba compiles of project functions in the worker during the task (0 when
+        every kernel came from the on-disk cache or was already loaded).
     """
 
     task_id: str
@@ -108,6 +111,7 @@ class TaskStats:
     pid: int
     node: str
     fingerprint: str
+    compiles: int = 0
 
     @property
     def wall_s(self) -> float:

@@ -29,7 +29,7 @@ import ray
 from tests.sweep_helpers import StopAfter
 from train import benchmark
 from train.sweep import run_sweep
-from train.sweep_engines import RayEngine, RayOptions, SweepError
+from train.sweep_engines import RayEngine, RayOptions, SweepError, execute
 from train.sweep_grid import Axis, SweepConfig, SweepPlan, plan_sweep
 from train.sweep_store import ResultStore
 
@@ -358,3 +358,21 @@ def test_a_task_that_raises_is_not_retried(cluster: Any, tmp_path: Path) -> None
     assert received == [good.task_id]
     name = TASK_PREFIX + bad.task_id
     assert set(_wait_for({name}, "FAILED")[name]) == {0}  # not retried
+
+
+def test_a_fresh_worker_loads_every_kernel_from_disk(
+    cluster: Any, tmp_path: Path
+) -> None:
+    # one task per controller family; the driver runs each first, which compiles
+    # (or loads) every kernel and leaves it in the on-disk cache the workers share
+    plan = _grid(tmp_path / "out", scenarios=("default",), axes=(), seeds=(0,))
+    tasks = {t.controller: t for t in plan.tasks}
+    assert sorted(tasks) == ["atcbaic", "pid"]
+    for task in tasks.values():
+        benchmark.run_task(task)
+    # max_calls=1: every task runs in a new worker process, which exits after it
+    remote = ray.remote(num_cpus=1, max_calls=1)(execute)
+    refs = [remote.remote(t.to_dict()) for t in tasks.values() for _ in range(2)]
+    stats = [s for _, s in ray.get(refs)]
+    assert len({s.pid for s in stats}) == len(stats)  # all fresh workers
+    assert [s.compiles for s in stats] == [0] * len(stats)

@@ -57,7 +57,8 @@ value = k.kern(2.0)
 stats = {{d.py_func.__name__: [sum(d.stats.cache_hits.values()),
                               sum(d.stats.cache_misses.values())]
          for d in (k.kern, k.offset)}}
-print(json.dumps({{"value": value, "stats": stats}}))
+print(json.dumps({{"value": value, "stats": stats,
+                  "count": jitcache.compile_count()}}))
 """
 
 
@@ -107,17 +108,20 @@ def test_new_process_loads_and_an_inlined_helper_edit_recompiles(
     out, err = _run_pkgx(tmp_path, cache)
     assert out["value"] == 5.0
     assert out["stats"] == {"kern": [0, 1], "offset": [0, 1]}  # compiled
-    assert err.count("masenv: compiling numba kernels") == 1  # one line, once
+    assert out["count"] == 2  # the counter sees both compiles
+    notice = [line for line in err.splitlines() if line.startswith("masenv: compiling")]
+    assert notice == [jitcache.COMPILE_NOTICE.format(name="kern.kern")]  # once
     out, err = _run_pkgx(tmp_path, cache)
     # loaded from disk; the loaded kern holds offset's code, so offset is not needed
     assert out["stats"] == {"kern": [1, 0], "offset": [0, 0]}
+    assert out["count"] == 0
     assert "compiling" not in err  # a cache load is silent
     # edit only the helper that kern inlines: kern.py's text is unchanged
     (tmp_path / "pkgx" / "helper.py").write_text(HELPER.format(scale=3.0))
     out, err = _run_pkgx(tmp_path, cache)
     assert out["value"] == 7.0  # not the stale 5.0
     assert out["stats"]["kern"] == [0, 1]
-    assert err.count("masenv: compiling numba kernels") == 1
+    assert err.count("masenv: compiling the simulator/controller kernels") == 1
 
 
 def test_add_root_rejects_a_missing_directory(tmp_path: Path) -> None:
