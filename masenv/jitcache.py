@@ -141,10 +141,24 @@ def dependency_digest(root_dirs: Iterable[Path] | None = None) -> str:
     -------
     str
         Hex digest; changes whenever a file under a root is edited, added, removed
-        or renamed.
+        or renamed (for the default roots: as seen by the first call of the
+        process).
     """
-    dirs = tuple(roots() if root_dirs is None else root_dirs)
-    return _digest(tuple(Path(d).resolve() for d in dirs), _tree_stamp(dirs))
+    if root_dirs is None:
+        return _project_digest(roots())
+    dirs = tuple(Path(d).resolve() for d in root_dirs)
+    return _digest(dirs, _tree_stamp(dirs))
+
+
+@functools.lru_cache(maxsize=4)
+def _project_digest(dirs: tuple[Path, ...]) -> str:
+    """Digest of the project roots, computed once per process and set of roots.
+
+    numba asks for the stamp of every function it decorates (~100 at import);
+    walking the tree each time would cost seconds. A process therefore keys all its
+    kernels on the tree as it was when the first one was decorated.
+    """
+    return _digest(dirs, _tree_stamp(dirs))
 
 
 def _tree_stamp(dirs: tuple[Path, ...]) -> tuple[tuple[str, int, int], ...]:

@@ -185,3 +185,39 @@ def test_fresh_process_loads_the_fused_closed_loop_from_disk(name: str) -> None:
     assert out["loop_hits"] == 1
     assert out["misses"] == {}  # nothing of the project compiled in a new process
     assert "compiling" not in proc.stderr
+
+
+def test_closed_loop_for_one_cached_loop_per_kernel() -> None:
+    from controllers.atcbaic import atcbaic_step
+    from controllers.pid import pid_step
+    from masenv import kernels
+
+    loop = kernels.closed_loop_for(pid_step)
+    assert kernels.closed_loop_for(pid_step) is loop
+    other = kernels.closed_loop_for(atcbaic_step)
+    assert other is not loop
+    names = {d.py_func.__qualname__ for d in (loop, other)}
+    assert names == {
+        "closed_loop__controllers_pid__pid_step",
+        "closed_loop__controllers_atcbaic__atcbaic_step",
+    }
+    # the controller is bound in each copy's globals, not shared
+    assert loop.py_func.__globals__["_kernel"] is pid_step
+    assert other.py_func.__globals__["_kernel"] is atcbaic_step
+    assert isinstance(loop._cache._impl.locator, jitcache._DependencyStampMixin)
+
+
+def test_closed_loop_for_rejects_what_it_cannot_cache() -> None:
+    from numba import njit
+
+    from masenv import kernels
+
+    with pytest.raises(TypeError, match="closed_loop_for: kernel"):
+        kernels.closed_loop_for(lambda *a: None)
+
+    @njit
+    def local_kernel(obs, out, state, ticks, par, cfg):  # type: ignore[no-untyped-def]
+        return None
+
+    with pytest.raises(TypeError, match="module-level"):
+        kernels.closed_loop_for(local_kernel)
