@@ -15,6 +15,8 @@ from __future__ import annotations
 import importlib
 from typing import TYPE_CHECKING, Any
 
+# first: numba's cache locators and compile notice before any kernel is decorated
+import masenv.simulator.jitcache  # noqa: F401
 from masenv import scenarios
 from masenv.clients.pettingzoo_env import ConsensusEnv, env, parallel_env
 from masenv.clients.registration import register_envs
@@ -86,7 +88,7 @@ def make_env(
     seed: int | None = None,
     **kwargs: Any,
 ) -> ConsensusTorchRLEnv:
-    """Build the batched TorchRL env (:class:`masenv.torchrl_env.ConsensusTorchRLEnv`).
+    """Build the batched TorchRL env (``ConsensusTorchRLEnv``, the ``clients`` extra).
 
     The entry point VMAS users know (``vmas.make_env(scenario, num_envs, device)``):
     ``num_envs`` copies stepped in one compiled call, tensors of shape
@@ -106,7 +108,8 @@ def make_env(
         If given, ``env.set_seed(seed)`` (env b gets ``env.env_seeds[b]``).
     **kwargs
         ``max_steps``, ``group``, ``info_level``, ``threads`` or fields of the
-        scenario's sections (see :class:`~masenv.torchrl_env.ConsensusTorchRLEnv`).
+        scenario's sections (see
+        :class:`~masenv.clients.torchrl_env.ConsensusTorchRLEnv`).
 
     Returns
     -------
@@ -122,7 +125,7 @@ def make_env(
 
 
 def __getattr__(name: str) -> ModuleType:
-    """``masenv.torchrl_env`` and the like, imported on first access."""
+    """``masenv.clients.torchrl_env`` and the like, imported on first access."""
     if name in _LAZY_MODULES:
         return importlib.import_module(f"masenv.{name}")
     raise AttributeError(f"module 'masenv' has no attribute {name!r}")
