@@ -124,13 +124,10 @@ DEFAULT_CONTROLLERS = ("atcbaic", "atcbaic-nocomp", "lk", "dsc", "pid")
 #: base: :func:`learned_row`).
 LEARNED = ("ppo", "ppo-residual", "ppo-residual-nocomp", "sac", "mappo")
 #: Shipped trained policies: ``models/<scenario>/<kind>/``.
-MODELS_DIR = Path(__file__).resolve().parent.parent / "models"
+MODELS_DIR = Path(__file__).resolve().parents[2] / "models"
 #: Golden-metrics file guarded by tests/regression (regenerated only explicitly).
 GOLDEN_PATH = (
-    Path(__file__).resolve().parent.parent
-    / "tests"
-    / "regression"
-    / "golden_metrics.json"
+    Path(__file__).resolve().parents[2] / "tests" / "regression" / "golden_metrics.json"
 )
 #: Settings of the golden run: short horizon so the regression test stays quick.
 GOLDEN_HORIZON = 10.0

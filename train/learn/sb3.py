@@ -291,7 +291,7 @@ def provenance(command: str | None = None) -> dict[str, Any]:
     controllers, the agents) is recorded too: the kernels are split over many
     modules, so a hand-kept list would miss one.
     """
-    root = Path(__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     files = sorted(f for pkg in PROVENANCE_PACKAGES for f in (root / pkg).rglob("*.py"))
     status = _git("--no-optional-locks", "status", "--porcelain")
     return {

@@ -66,7 +66,7 @@ def code_fingerprint() -> str:
     """
     import numba
 
-    root = Path(benchmark.__file__).resolve().parent.parent
+    root = Path(benchmark.__file__).resolve().parents[2]
     h = hashlib.sha256()
     for source in RESULT_SOURCES:
         path = root / source
