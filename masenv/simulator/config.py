@@ -30,8 +30,9 @@ field                paper symbol            meaning
 
 Allowed ranges
 --------------
-Each range is a module constant below with the reason next to it. In short: state
--like magnitudes (states, outputs, amplitudes, bounds, ``u_max``) are at most
+Each range is a constant of :mod:`masenv.simulator.config_fields` (re-exported
+here) with the reason next to it. In short: state-like magnitudes (states,
+outputs, amplitudes, bounds, ``u_max``) are at most
 :data:`MAX_MAGNITUDE` = 1e6, so every square the reward or a controller forms stays
 finite in float64 and observations fit float32 with sub-unit resolution;
 dimensionless weights (graph weights, reward weights, actuator slopes) are at most
@@ -61,24 +62,75 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import itertools
 import json
 import math
 import types
 import typing
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
-from typing import Any, NamedTuple
+from typing import Any
 
-import numpy as np
-
-from masenv.simulator.graph import unreachable as graph_unreachable
-from masenv.simulator.validation import (
-    check_bool,
-    check_int,
-    check_real,
-    format_range,
+from masenv.simulator.config_agents import (
+    ActuatorConfig,
+    AgentConfig,
+    NoiseBand,
+    NominalAgent,
+    Sinusoid,
+    Term,
 )
+from masenv.simulator.config_fields import (
+    ACTUATOR_KINDS,
+    AGENT_KINDS,
+    COMM_MODELS,
+    DELAY,
+    DT_RANGE,
+    FRACTION,
+    FREQ,
+    LEADER_KINDS,
+    MAGNITUDE,
+    MAX_AGENTS,
+    MAX_BUFFER_ENTRIES,
+    MAX_DELAY,
+    MAX_FREQ,
+    MAX_HISTORY_SLOTS,
+    MAX_LEADER_COMPONENTS,
+    MAX_MAGNITUDE,
+    MAX_MARKOV_LEVELS,
+    MAX_MESSAGE_DIM,
+    MAX_NOISE_COMPONENTS,
+    MAX_ORDER,
+    MAX_PHASE,
+    MAX_PI_OPERATORS,
+    MAX_REWARD_CLIP,
+    MAX_SLOPE,
+    MAX_SUBSTEPS,
+    MAX_TIME,
+    MAX_WEIGHT,
+    NONNEG_MAGNITUDE,
+    PHASE,
+    POSITIVE_DELAY,
+    POSITIVE_FREQ,
+    POSITIVE_MAGNITUDE,
+    POSITIVE_TIME,
+    POSITIVE_WEIGHT,
+    PROBABILITY,
+    SIGNED_WEIGHT,
+    TERM_KINDS,
+    TIME,
+    WEIGHT,
+    Range,
+    _check_str,
+    _choice,
+    _fail,
+    _instance,
+    _instances,
+    _real_tuple,
+    _sequence,
+    _set_int,
+    _set_real,
+    _set_real_tuple,
+)
+from masenv.simulator.graph import unreachable as graph_unreachable
 
 __all__ = [
     "ACTUATOR_KINDS",
@@ -92,8 +144,15 @@ __all__ = [
     "MAX_FREQ",
     "MAX_HISTORY_SLOTS",
     "MAX_MAGNITUDE",
+    "MAX_NOISE_COMPONENTS",
+    "MAX_ORDER",
+    "MAX_PHASE",
+    "MAX_PI_OPERATORS",
     "MAX_TIME",
     "MAX_WEIGHT",
+    "POSITIVE_FREQ",
+    "POSITIVE_WEIGHT",
+    "SIGNED_WEIGHT",
     "TERM_KINDS",
     "ActuatorConfig",
     "AgentConfig",
@@ -116,232 +175,6 @@ __all__ = [
     "scenario_to_dict",
     "scenario_to_json",
 ]
-
-#: Elementary functions g(x) a drift term may apply to a state (code = index).
-TERM_KINDS: tuple[str, ...] = (
-    "const",
-    "linear",
-    "sin",
-    "cos",
-    "tanh",
-    "xabsx",
-    "square",
-)
-#: Actuator nonlinearities between the command u_j and the actuator output w(u_j).
-ACTUATOR_KINDS: tuple[str, ...] = ("none", "backlash", "pi", "hysteresis")
-#: Leader reference families.
-LEADER_KINDS: tuple[str, ...] = ("sine", "multisine", "step", "ramp")
-#: Communication (packet delivery) models, method-spec 2.4.
-COMM_MODELS: tuple[str, ...] = ("none", "uniform", "jitter", "markov")
-#: Agent types used for the one-hot feature in observations (default scenario, 2.2).
-AGENT_KINDS: tuple[str, ...] = ("ugv", "wmr", "quad")
-
-MAX_ORDER = 4
-MAX_PI_OPERATORS = 16
-
-
-# ------------------------------------------------------------------------ ranges
-class Range(NamedTuple):
-    """An allowed interval of a numeric field (``None``: unbounded side)."""
-
-    lo: float | None
-    hi: float | None
-    lo_open: bool = False
-    hi_open: bool = False
-    unit: str = ""
-
-    def __str__(self) -> str:
-        return format_range(self.lo, self.hi, self.lo_open, self.hi_open, self.unit)
-
-
-#: Largest state-like magnitude (states, outputs, offsets, amplitudes, u_max, bounds).
-#: The reward and every controller square such values (errors, consensus terms,
-#: u^2): at 1e6 a square is 1e12, far inside float64 even after weighting and
-#: summing over 1024 agents; observations are float32 (7 digits), which still
-#: resolves 0.1 at 1e6. The paper's states are O(1) m, m/s, rad.
-MAX_MAGNITUDE = 1e6
-#: Largest dimensionless weight (graph and reward weights, actuator slopes, PI
-#: weights, hysteresis rates): observations carry graph weights as float32 entries
-#: and the reward multiplies squared output differences (up to (2e6)^2) by them:
-#: 4e15 at most per edge, far from the float64 overflow (1.8e308).
-MAX_WEIGHT = 1e3
-#: Largest angular frequency (rad/s) of a leader, disturbance or gap drift: 1.6 kHz,
-#: far above the agents' dynamics (fastest pole 6.7 rad/s); it keeps A w^2 of the
-#: leader's second derivative at most 1e14. A scenario also requires every
-#: frequency to lie below the Nyquist frequency pi / dt of its plant step.
-MAX_FREQ = 1e4
-#: Longest time (s): horizons, start times, hold and rise times. One day of simulated
-#: time is 4.3e7 plant steps at the paper's 2 ms; longer runs are several episodes.
-MAX_TIME = 86_400.0
-#: Longest state or link delay (s): 25 times the paper's largest delay (0.4 s).
-MAX_DELAY = 10.0
-#: Plant step range (s). Lower end 10 us, 200 times finer than the paper's 2 ms
-#: (finer steps only lengthen the delay rings, see MAX_HISTORY_SLOTS). Upper end
-#: 0.1 s: RK4 must resolve the fastest pole of the paper's agents (1/T_theta =
-#: 6.7 1/s): dt |lambda| = 0.67, well inside RK4's stability limit 2.79.
-DT_RANGE = (1e-5, 0.1)
-#: Longest delay ring in plant steps (delay / dt): 65536 slots, e.g. a 0.65 s delay
-#: window at the finest dt, 131 s at the paper's 2 ms. Rings are allocated per env.
-MAX_HISTORY_SLOTS = 2**16
-#: Most float64 entries of one env's delay ring or packet buffers (slots x agents x
-#: states): 2^22 entries = 32 MiB per env. The default scenario needs 3795.
-MAX_BUFFER_ENTRIES = 2**22
-#: Most followers in a scenario (the graph is stored as an N x N table).
-MAX_AGENTS = 1024
-#: Most plant steps per env step.
-MAX_SUBSTEPS = 10_000
-#: Most message entries per action.
-MAX_MESSAGE_DIM = 8
-#: Most sinusoids in a leader, most components of one noise band, most Markov levels.
-MAX_LEADER_COMPONENTS = 64
-MAX_NOISE_COMPONENTS = 256
-MAX_MARKOV_LEVELS = 16
-#: Largest phase magnitude (rad); beyond it float64 angles lose their digits.
-MAX_PHASE = 1e3
-#: Largest reward clip: costs beyond 1e12 only arise from diverging states, and
-#: RL buffers store rewards as float32.
-MAX_REWARD_CLIP = 1e12
-#: Largest ramp slope (output units per second): the reference then stays below
-#: 1e3 * MAX_TIME ~ 1e8 over any horizon, finite in float32 observations.
-MAX_SLOPE = 1e3
-
-MAGNITUDE = Range(-MAX_MAGNITUDE, MAX_MAGNITUDE)
-POSITIVE_MAGNITUDE = Range(0.0, MAX_MAGNITUDE, lo_open=True)
-NONNEG_MAGNITUDE = Range(0.0, MAX_MAGNITUDE)
-WEIGHT = Range(0.0, MAX_WEIGHT)
-POSITIVE_WEIGHT = Range(0.0, MAX_WEIGHT, lo_open=True)
-SIGNED_WEIGHT = Range(-MAX_WEIGHT, MAX_WEIGHT)
-FREQ = Range(0.0, MAX_FREQ, unit="rad/s")
-POSITIVE_FREQ = Range(0.0, MAX_FREQ, lo_open=True, unit="rad/s")
-PHASE = Range(-MAX_PHASE, MAX_PHASE, unit="rad")
-DELAY = Range(0.0, MAX_DELAY, unit="s")
-POSITIVE_DELAY = Range(0.0, MAX_DELAY, lo_open=True, unit="s")
-TIME = Range(0.0, MAX_TIME, unit="s")
-POSITIVE_TIME = Range(0.0, MAX_TIME, lo_open=True, unit="s")
-FRACTION = Range(0.0, 1.0, hi_open=True)
-PROBABILITY = Range(0.0, 1.0)
-
-
-# ----------------------------------------------------------------------- helpers
-def _fail(owner: str, name: str, problem: str) -> ValueError:
-    return ValueError(f"{owner}.{name}: {problem}")
-
-
-def _real(owner: str, name: str, value: Any, rng: Range) -> float:
-    return check_real(
-        value,
-        f"{owner}.{name}",
-        rng.lo,
-        rng.hi,
-        lo_open=rng.lo_open,
-        hi_open=rng.hi_open,
-        unit=rng.unit,
-    )
-
-
-def _set_real(obj: Any, owner: str, name: str, rng: Range) -> float:
-    """Check field ``name`` of ``obj`` against ``rng`` and store it as a float."""
-    value = _real(owner, name, getattr(obj, name), rng)
-    object.__setattr__(obj, name, value)
-    return value
-
-
-def _set_int(obj: Any, owner: str, name: str, lo: int, hi: int) -> int:
-    value = check_int(getattr(obj, name), f"{owner}.{name}", lo, hi)
-    object.__setattr__(obj, name, value)
-    return value
-
-
-def _set_bool(obj: Any, owner: str, name: str) -> bool:
-    value = check_bool(getattr(obj, name), f"{owner}.{name}")
-    object.__setattr__(obj, name, value)
-    return value
-
-
-def _check_str(owner: str, name: str, value: Any) -> str:
-    if not isinstance(value, str):
-        raise TypeError(
-            f"{owner}.{name}: expected a string, got {type(value).__name__}"
-        )
-    return value
-
-
-def _choice(owner: str, name: str, value: Any, options: tuple[str, ...]) -> None:
-    _check_str(owner, name, value)
-    if value not in options:
-        raise _fail(owner, name, f"unknown value {value!r}; expected one of {options}")
-
-
-def _sequence(owner: str, name: str, value: Any, what: str) -> list[Any]:
-    """``value`` as a list if it is a sequence (never a string or a mapping)."""
-    if isinstance(value, np.ndarray):
-        if value.ndim == 0:
-            raise TypeError(f"{owner}.{name}: expected a sequence of {what}")
-        return list(value)
-    if isinstance(value, (str, bytes, Mapping)) or not isinstance(value, Sequence):
-        raise TypeError(
-            f"{owner}.{name}: expected a sequence of {what}, got {type(value).__name__}"
-        )
-    return list(value)
-
-
-def _real_tuple(
-    owner: str,
-    name: str,
-    value: Any,
-    rng: Range,
-    min_len: int = 0,
-    max_len: int | None = None,
-) -> tuple[float, ...]:
-    items = _sequence(owner, name, value, "numbers")
-    if len(items) < min_len or (max_len is not None and len(items) > max_len):
-        bound = f"{min_len}..{max_len}" if max_len is not None else f">= {min_len}"
-        raise _fail(owner, name, f"needs {bound} values, got {len(items)}")
-    if all(type(v) is float for v in items) and _inside(items, rng):
-        return tuple(items)  # fast path (large graphs): plain floats, all in range
-    return tuple(_real(owner, f"{name}[{k}]", v, rng) for k, v in enumerate(items))
-
-
-def _inside(items: list[float], rng: Range) -> bool:
-    """Whether every float of ``items`` is finite and inside ``rng`` (vectorised)."""
-    arr = np.asarray(items, dtype=np.float64)
-    ok = np.isfinite(arr)
-    if rng.lo is not None:
-        ok &= arr > rng.lo if rng.lo_open else arr >= rng.lo
-    if rng.hi is not None:
-        ok &= arr < rng.hi if rng.hi_open else arr <= rng.hi
-    return bool(ok.all())
-
-
-def _set_real_tuple(
-    obj: Any,
-    owner: str,
-    name: str,
-    rng: Range,
-    min_len: int = 0,
-    max_len: int | None = None,
-) -> tuple[float, ...]:
-    value = _real_tuple(owner, name, getattr(obj, name), rng, min_len, max_len)
-    object.__setattr__(obj, name, value)
-    return value
-
-
-def _instances(owner: str, name: str, value: Any, cls: type) -> tuple[Any, ...]:
-    items = tuple(_sequence(owner, name, value, cls.__name__))
-    for k, item in enumerate(items):
-        if not isinstance(item, cls):
-            raise TypeError(
-                f"{owner}.{name}[{k}]: expected {cls.__name__}, "
-                f"got {type(item).__name__}"
-            )
-    return items
-
-
-def _instance(owner: str, name: str, value: Any, cls: type) -> None:
-    if not isinstance(value, cls):
-        raise TypeError(
-            f"{owner}.{name}: expected {cls.__name__}, got {type(value).__name__}"
-        )
 
 
 def history_slots(delay: float, dt: float) -> int:
@@ -371,280 +204,6 @@ def buffer_entries(scenario: Scenario) -> dict[str, int]:
         per_slot = n * (1 + comm.message_dim) + links
         out["packets"] = history_slots(comm.delay_max, sim.dt) * per_slot
     return out
-
-
-# --------------------------------------------------------------------------- agents
-@dataclass(frozen=True, slots=True, kw_only=True)
-class Term:
-    r"""One additive term of a drift nonlinearity f_{j,i}.
-
-    .. math::
-
-        \mathrm{term} = c \, g_1(x_{j,s_1}(t - d_1 \tau_{j,s_1}))
-                        \, g_2(x_{j,s_2}(t - d_2 \tau_{j,s_2}))
-
-    with :math:`g \in` :data:`TERM_KINDS` and :math:`d \in \{0, 1\}` the ``delayed``
-    flags. ``kind2=None`` means no second factor. States are 1-based as in eq. (1).
-    ``|coef| <= MAX_MAGNITUDE``.
-
-    Examples
-    --------
-    ``0.2 x_{1}(t - tau_1) cos(x_1)`` is
-    ``Term(coef=0.2, kind="linear", state=1, delayed=True, kind2="cos", state2=1)``.
-    """
-
-    coef: float
-    kind: str = "linear"
-    state: int = 1
-    delayed: bool = False
-    kind2: str | None = None
-    state2: int = 1
-    delayed2: bool = False
-
-    def __post_init__(self) -> None:
-        o = "Term"
-        _set_real(self, o, "coef", MAGNITUDE)
-        _choice(o, "kind", self.kind, TERM_KINDS)
-        if self.kind2 is not None:
-            _choice(o, "kind2", self.kind2, TERM_KINDS)
-        _set_int(self, o, "state", 1, MAX_ORDER)
-        _set_int(self, o, "state2", 1, MAX_ORDER)
-        _set_bool(self, o, "delayed")
-        _set_bool(self, o, "delayed2")
-
-    @property
-    def max_state(self) -> int:
-        """Highest state index the term reads (0 for a constant)."""
-        s1 = 0 if self.kind == "const" else self.state
-        s2 = 0 if self.kind2 in (None, "const") else self.state2
-        return max(s1, s2)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class Sinusoid:
-    r"""Disturbance component :math:`A \sin(\omega t + \phi)` on state ``state``."""
-
-    state: int
-    amplitude: float
-    freq: float
-    phase: float = 0.0
-
-    def __post_init__(self) -> None:
-        o = "Sinusoid"
-        _set_int(self, o, "state", 1, MAX_ORDER)
-        _set_real(self, o, "amplitude", MAGNITUDE)
-        _set_real(self, o, "freq", FREQ)
-        _set_real(self, o, "phase", PHASE)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class NoiseBand:
-    r"""Seeded band-limited noise on state ``state``.
-
-    Realised at every reset as ``components`` sinusoids with frequencies drawn
-    uniformly in ``[0, freq_max]`` rad/s, uniform phases and equal amplitudes
-    :math:`\sigma\sqrt{2/K}`, so its standard deviation is ``std`` and it is bounded
-    by :math:`\sigma\sqrt{2K}` (Assumption: bounded disturbances).
-    """
-
-    state: int
-    std: float
-    freq_max: float = 5.0
-    components: int = 8
-
-    def __post_init__(self) -> None:
-        o = "NoiseBand"
-        _set_int(self, o, "state", 1, MAX_ORDER)
-        _set_real(self, o, "std", NONNEG_MAGNITUDE)
-        _set_real(self, o, "freq_max", POSITIVE_FREQ)
-        _set_int(self, o, "components", 1, MAX_NOISE_COMPONENTS)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class ActuatorConfig:
-    r"""Actuator nonlinearity between command u and output w (method-spec 3.1-3.2).
-
-    * ``none``: w = u.
-    * ``backlash``: classic backlash with slope ``slope`` and crossings
-      ``gap_right`` >= 0 >= ``gap_left``, exact discrete update once per plant step.
-    * ``pi``: Prandtl-Ishlinskii, :math:`w = p_0 v + \sum_i p_i F_{r_i}[v]`,
-      :math:`v = u - c`, play states starting at 0.
-    * ``hysteresis``: backlash-like hysteresis of Su et al. (2000),
-      :math:`\dot w = \alpha |\dot u| (c u - w) + B_1 \dot u` with :math:`c > B_1`
-      (their condition for a backlash-like loop), solved exactly per plant step.
-
-    ``gap_drift`` / ``gap_drift_freq`` let the backlash gaps breathe slowly: the
-    update of plant step k (from :math:`t_k = k\,dt` to :math:`t_{k+1}`) uses
-
-    .. math::
-
-        B(t_k) = B \, (1 + \text{gap\_drift} \sin(\text{gap\_drift\_freq}\; t_k)).
-
-    Ranges: slope and weights in (0, MAX_WEIGHT]; gaps, ``w0``, thresholds and the
-    PI centre within MAX_MAGNITUDE; ``gap_drift`` in [0, 1) so the gaps keep their
-    sign; frequencies in FREQ.
-    """
-
-    kind: str = "backlash"
-    slope: float = 1.0
-    gap_right: float = 0.3
-    gap_left: float = -0.3
-    w0: float = 0.0
-    gap_drift: float = 0.0
-    gap_drift_freq: float = 0.0
-    pi_p0: float = 0.05
-    pi_weights: tuple[float, ...] = (0.10, 0.20, 0.30, 0.20, 0.15)
-    pi_thresholds: tuple[float, ...] = (0.05, 0.10, 0.15, 0.20, 0.25)
-    pi_center: float = 0.0
-    hyst_alpha: float = 1.0
-    hyst_c: float = 3.15
-    hyst_b1: float = 0.345
-
-    def __post_init__(self) -> None:
-        o = "ActuatorConfig"
-        _choice(o, "kind", self.kind, ACTUATOR_KINDS)
-        _set_real(self, o, "slope", POSITIVE_WEIGHT)
-        _set_real(self, o, "gap_right", MAGNITUDE)
-        _set_real(self, o, "gap_left", MAGNITUDE)
-        if self.kind == "backlash":
-            if self.gap_right < 0:
-                raise _fail(o, "gap_right", f"must be >= 0, got {self.gap_right!r}")
-            if self.gap_left > 0:
-                raise _fail(o, "gap_left", f"must be <= 0, got {self.gap_left!r}")
-        _set_real(self, o, "w0", MAGNITUDE)
-        _set_real(self, o, "gap_drift", FRACTION)
-        _set_real(self, o, "gap_drift_freq", FREQ)
-        _set_real(self, o, "pi_p0", WEIGHT)
-        weights = _set_real_tuple(
-            self, o, "pi_weights", WEIGHT, max_len=MAX_PI_OPERATORS
-        )
-        thresholds = _set_real_tuple(
-            self, o, "pi_thresholds", POSITIVE_MAGNITUDE, max_len=MAX_PI_OPERATORS
-        )
-        _set_real(self, o, "pi_center", MAGNITUDE)
-        if self.kind == "pi":
-            if len(weights) != len(thresholds):
-                raise _fail(
-                    o,
-                    "pi_weights",
-                    f"length {len(weights)} != len(pi_thresholds) {len(thresholds)}",
-                )
-            if not weights:
-                raise _fail(
-                    o, "pi_weights", f"need 1..{MAX_PI_OPERATORS} play operators"
-                )
-            if any(b <= a for a, b in itertools.pairwise(thresholds)):
-                raise _fail(o, "pi_thresholds", "must be strictly increasing")
-        _set_real(self, o, "hyst_alpha", POSITIVE_WEIGHT)
-        _set_real(self, o, "hyst_c", POSITIVE_WEIGHT)
-        _set_real(self, o, "hyst_b1", SIGNED_WEIGHT)
-        if self.kind == "hysteresis" and not self.hyst_c > self.hyst_b1:
-            raise _fail(
-                o,
-                "hyst_b1",
-                f"must be < hyst_c = {self.hyst_c!r} (Su et al.'s condition for a "
-                f"backlash-like loop), got {self.hyst_b1!r}",
-            )
-
-    def scaled(
-        self, gap_factor: float = 1.0, slope_factor: float = 1.0
-    ) -> ActuatorConfig:
-        """Return a copy with gaps and slope scaled (identification error models)."""
-        return dataclasses.replace(
-            self,
-            gap_right=self.gap_right * gap_factor,
-            gap_left=self.gap_left * gap_factor,
-            slope=self.slope * slope_factor,
-            pi_weights=tuple(p * slope_factor for p in self.pi_weights),
-            pi_p0=self.pi_p0 * slope_factor,
-            pi_thresholds=tuple(r * gap_factor for r in self.pi_thresholds),
-        )
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class AgentConfig:
-    """One follower of eq. (1): the true plant, hidden from every controller.
-
-    Ranges: ``gain`` in (0, MAX_MAGNITUDE]; ``delays`` in [0, MAX_DELAY] s (and at
-    most ``sim.state_delay_max``, checked by :class:`Scenario`); ``x0`` within
-    MAX_MAGNITUDE.
-    """
-
-    name: str
-    kind: str
-    order: int
-    gain: float
-    drift: tuple[tuple[Term, ...], ...]
-    delays: tuple[float, ...]
-    x0: tuple[float, ...]
-    actuator: ActuatorConfig = field(default_factory=ActuatorConfig)
-    disturbances: tuple[Sinusoid, ...] = ()
-    noise: tuple[NoiseBand, ...] = ()
-
-    def __post_init__(self) -> None:
-        o = "AgentConfig"
-        if not _check_str(o, "name", self.name):
-            raise _fail(o, "name", "must not be empty")
-        _choice(o, "kind", self.kind, AGENT_KINDS)
-        n = _set_int(self, o, "order", 1, MAX_ORDER)
-        _set_real(self, o, "gain", POSITIVE_MAGNITUDE)
-        rows = _sequence(o, "drift", self.drift, "equations (sequences of Term)")
-        if len(rows) != n:
-            raise _fail(
-                o, "drift", f"needs {n} equations (one per state), got {len(rows)}"
-            )
-        drift = tuple(
-            _instances(o, f"drift[{i}]", eq, Term) for i, eq in enumerate(rows)
-        )
-        object.__setattr__(self, "drift", drift)
-        for i, eq in enumerate(drift, start=1):
-            for term in eq:
-                if term.max_state > i:
-                    raise _fail(
-                        o,
-                        "drift",
-                        f"f_{i} reads x_{term.max_state}: strict-feedback form allows "
-                        f"only x_1..x_{i}",
-                    )
-        delays = _set_real_tuple(self, o, "delays", DELAY)
-        if len(delays) != n:
-            raise _fail(
-                o, "delays", f"needs {n} values (one per state), got {len(delays)}"
-            )
-        x0 = _set_real_tuple(self, o, "x0", MAGNITUDE)
-        if len(x0) != n:
-            raise _fail(o, "x0", f"needs {n} values, got {len(x0)}")
-        _instance(o, "actuator", self.actuator, ActuatorConfig)
-        for name, cls in (("disturbances", Sinusoid), ("noise", NoiseBand)):
-            comps = _instances(o, name, getattr(self, name), cls)
-            object.__setattr__(self, name, comps)
-            for k, comp in enumerate(comps):
-                if comp.state > n:
-                    raise _fail(
-                        o, f"{name}[{k}].state", f"state {comp.state} > order {n}"
-                    )
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class NominalAgent:
-    """What a control designer knows about follower j (never the true plant).
-
-    ``gain`` is the identified input gain of the channel (b_{j,0} times the actuator
-    slope); ``actuator`` holds the *identified* actuator parameters used to build
-    approximate inverses.
-    """
-
-    kind: str
-    order: int
-    gain: float
-    actuator: ActuatorConfig
-
-    def __post_init__(self) -> None:
-        o = "NominalAgent"
-        _choice(o, "kind", self.kind, AGENT_KINDS)
-        _set_int(self, o, "order", 1, MAX_ORDER)
-        _set_real(self, o, "gain", POSITIVE_MAGNITUDE)
-        _instance(o, "actuator", self.actuator, ActuatorConfig)
 
 
 # --------------------------------------------------------------------- graph/leader
