@@ -512,7 +512,8 @@ class LearnedPolicy:
         return out
 
     @classmethod
-    def load(cls, path: str | Path) -> LearnedPolicy:
+    # one check per bundle field, in file order: the error names the first bad one
+    def load(cls, path: str | Path) -> LearnedPolicy:  # noqa: C901
         """Read and validate a bundle written by :meth:`save` (CPU, no env attached).
 
         Raises

@@ -299,6 +299,32 @@ def _xi(o: np.ndarray, n_slots: int, stride: int) -> float:
     return xi
 
 
+@njit(cache=True, inline="always")
+def _advance_rates(
+    o: np.ndarray,
+    xi: float,
+    prev: np.ndarray,
+    rate: np.ndarray,
+    b: int,
+    j: int,
+    nv: int,
+    stride: int,
+    inv_h: float,
+    alpha: float,
+) -> None:
+    """Low-passed backward-difference rates of xi, y_j and the neighbours' y_k."""
+    for v in range(nv):
+        if v == 0:
+            cur = xi
+        elif v == 1:
+            cur = float(o[0])
+        else:
+            cur = float(o[5 + (v - 2) * stride + 1])
+        step = (cur - prev[b, j, v]) * inv_h
+        rate[b, j, v] = alpha * rate[b, j, v] + (1.0 - alpha) * step
+        prev[b, j, v] = cur
+
+
 @njit(cache=True)
 def features_step(
     obs: np.ndarray,
@@ -335,16 +361,7 @@ def features_step(
                 r[i] = o[i]
             xi = _xi(o, n_slots, stride)
             if advance:
-                for v in range(nv):
-                    if v == 0:
-                        cur = xi
-                    elif v == 1:
-                        cur = float(o[0])
-                    else:
-                        cur = float(o[5 + (v - 2) * stride + 1])
-                    step = (cur - prev[b, j, v]) * inv_h
-                    rate[b, j, v] = alpha * rate[b, j, v] + (1.0 - alpha) * step
-                    prev[b, j, v] = cur
+                _advance_rates(o, xi, prev, rate, b, j, nv, stride, inv_h, alpha)
             k = d
             if which[0]:
                 r[k] = min(max(xi, -clip), clip)

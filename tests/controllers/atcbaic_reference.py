@@ -128,7 +128,8 @@ class RefAgent:
         return u
 
     # --------------------------------------------------------------------- tick
-    def tick(self, o: np.ndarray) -> list[float]:
+    # the reference is one literal tick, written apart from the kernel's stages
+    def tick(self, o: np.ndarray) -> list[float]:  # noqa: C901
         p, n, lay, dt = self.p, self.n, self.layout, self.dt
         first = self.ticks == 0
         y = float(o[lay.Y])

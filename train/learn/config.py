@@ -525,7 +525,8 @@ def config_from_dict(data: Mapping[str, Any]) -> TrainConfig:
 
 
 # ---------------------------------------------------------------------- overrides
-def _hint_accepts(hint: Any, value: Any) -> Any:
+# one branch per kind of type hint a TrainConfig field can carry
+def _hint_accepts(hint: Any, value: Any) -> Any:  # noqa: C901
     """Coerce ``value`` (parsed literal) to the type hint of a field."""
     origin = typing.get_origin(hint)
     if origin in (Union, types.UnionType):
