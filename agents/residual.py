@@ -96,6 +96,7 @@ from masenv.simulator.config import Scenario
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.layout import Entry, ObsLayout
 from masenv.simulator.leader import reference
+from masenv.simulator.recorder import TrajectoryRecorder
 from masenv.simulator.types import BoolArray, FloatArray
 
 __all__ = [
@@ -421,40 +422,8 @@ def plant_scenario(scenario: Scenario) -> Scenario:
 
 
 # ---------------------------------------------------------------------- recorder
-class PlantRecorder:
-    """Plant-rate samples of outputs, commands and actuator outputs.
-
-    Parameters
-    ----------
-    num_envs : int
-        S.
-    n_agents : int
-        N.
-    n_samples : int
-        Capacity T (samples beyond it are dropped).
-
-    Attributes
-    ----------
-    y, u, w : ndarray, shape (S, T, N)
-        True outputs, commands and actuator outputs; the first ``count`` samples
-        are filled.
-    """
-
-    def __init__(self, num_envs: int, n_agents: int, n_samples: int) -> None:
-        self.y = np.zeros((num_envs, n_samples, n_agents))
-        self.u = np.zeros_like(self.y)
-        self.w = np.zeros_like(self.y)
-        self.count = 0
-
-    def record(self, core: BatchedCore) -> None:
-        """Append the core's current y, u and w."""
-        k = self.count
-        if k >= self.y.shape[1]:
-            return
-        self.y[:, k] = core.x[:, :, 0]
-        self.u[:, k] = core.u
-        self.w[:, k] = core.w
-        self.count = k + 1
+#: Plant-rate samples of y, u and w (the simulator's one trajectory recorder).
+PlantRecorder = TrajectoryRecorder
 
 
 # ------------------------------------------------------------------ base stepper

@@ -18,6 +18,7 @@ from agents.scripted import ScriptedPolicy
 from masenv.simulator.config import Scenario
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.leader import reference
+from masenv.simulator.recorder import TrajectoryRecorder
 
 __all__ = ["BENCH_X0_STD", "Rollout", "rollout"]
 
@@ -55,11 +56,8 @@ def rollout(
     obs = core.reset(list(seeds))
     policy.reset(num_envs=len(seeds))
     n_steps = scn.sim.max_steps
-    s, n = len(seeds), scn.size
-    y = np.empty((s, n_steps + 1, n))
-    u = np.empty((s, n_steps + 1, n))
-    w = np.empty((s, n_steps + 1, n))
-    y[:, 0], u[:, 0], w[:, 0] = core.x[:, :, 0], core.u, core.w
+    rec = TrajectoryRecorder(len(seeds), scn.size, n_steps + 1)
+    rec.record(core)
     chunk = max(1, n_steps // 100)
     fused = hasattr(policy.controller, "kernel")
     start = time.perf_counter()
@@ -67,15 +65,11 @@ def rollout(
     while k < n_steps:
         m = min(chunk, n_steps - k)
         if fused:
-            _, rec = core.run_closed_loop(policy.controller, m, record=True)
-            for arr, key in ((y, "y"), (u, "u"), (w, "w")):
-                arr[:, k + 1 : k + 1 + m] = rec[key].transpose(1, 0, 2)
+            rec.extend(core.run_closed_loop(policy.controller, m, record=True)[1])
         else:
-            for i in range(m):
+            for _ in range(m):
                 obs, _, _ = core.step(policy.act(obs))
-                y[:, k + 1 + i] = core.x[:, :, 0]
-                u[:, k + 1 + i] = core.u
-                w[:, k + 1 + i] = core.w
+                rec.record(core)
         k += m
         if progress is not None:
             progress(m)
@@ -83,5 +77,11 @@ def rollout(
     t = np.arange(n_steps + 1) * scn.sim.env_dt
     y_ref = reference(scn.leader, t)[0]
     return Rollout(
-        t=t, y=y, y_ref=y_ref, u=u, w=w, diverged=core.diverged.copy(), wall=wall
+        t=t,
+        y=rec.y,
+        y_ref=y_ref,
+        u=rec.u,
+        w=rec.w,
+        diverged=core.diverged.copy(),
+        wall=wall,
     )

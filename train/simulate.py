@@ -45,6 +45,7 @@ from masenv.simulator.config import Scenario, apply_overrides, scenario_to_json
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.leader import reference
 from masenv.simulator.metrics import default_window, rms
+from masenv.simulator.recorder import TrajectoryRecorder
 from masenv.simulator.types import FloatArray
 from masenv.simulator.validation import MAX_SEED, OptionError, check_int
 from train.common.outputs import RunDirectory
@@ -478,11 +479,7 @@ def simulate(
     core = BatchedCore(scn, 1)
     n_rows = n_steps + 1
     n, n_max, dim = core.n_agents, core.x.shape[2], core.action_dim
-    t = np.zeros(n_rows)
-    y = np.zeros((n_rows, n))
-    u = np.zeros((n_rows, n))
-    w = np.zeros((n_rows, n))
-    x = np.zeros((n_rows, n, n_max))
+    rec = TrajectoryRecorder(1, n, n_rows, n_states=n_max)
     obs_hist = np.zeros((n_rows, n, core.layout.size), dtype=np.float32)
     act_hist = np.zeros((n_rows, n, dim))
     rew = np.zeros((n_rows, n))
@@ -491,11 +488,7 @@ def simulate(
     pol.reset(1)
 
     def record(k: int, o: np.ndarray) -> None:
-        t[k] = core.t[0]
-        x[k] = core.x[0]
-        y[k] = core.x[0, :, 0]
-        u[k] = core.u[0]
-        w[k] = core.w[0]
+        rec.record(core)
         obs_hist[k] = o[0]
 
     record(0, obs)
@@ -514,14 +507,16 @@ def simulate(
             diverged = True
             break
     rows = slice(0, last + 1)
-    y_ref = reference(scn.leader, t[rows])[0]
+    assert rec.t is not None  # recorded with n_states
+    assert rec.x is not None
+    t = rec.t[0, rows].copy()
     return Trajectory(
-        t=t[rows].copy(),
-        y=y[rows].copy(),
-        y_ref=y_ref,
-        u=u[rows].copy(),
-        w=w[rows].copy(),
-        x=x[rows].copy(),
+        t=t,
+        y=rec.y[0, rows].copy(),
+        y_ref=reference(scn.leader, t)[0],
+        u=rec.u[0, rows].copy(),
+        w=rec.w[0, rows].copy(),
+        x=rec.x[0, rows].copy(),
         obs=obs_hist[rows].copy(),
         actions=act_hist[rows].copy(),
         reward=rew[rows].copy(),

@@ -77,6 +77,7 @@ from masenv.simulator.config import ActuatorConfig, Scenario
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.graph import neighbour_table
 from masenv.simulator.leader import reference
+from masenv.simulator.recorder import TrajectoryRecorder
 
 __all__ = [
     "ADAPTIVE_CONTROLLER",
@@ -181,11 +182,9 @@ def neighbour_oracle_rollout(scn: Scenario, seeds: Sequence[int]) -> Rollout:
     obs = core.reset(list(seeds))
     ctrl.reset(len(seeds))
     n_steps = scn.sim.max_steps
-    s, n = len(seeds), scn.size
-    y = np.empty((s, n_steps + 1, n))
-    u = np.empty((s, n_steps + 1, n))
-    w = np.empty((s, n_steps + 1, n))
-    y[:, 0], u[:, 0], w[:, 0] = core.x[:, :, 0], core.u, core.w
+    n = scn.size
+    rec = TrajectoryRecorder(len(seeds), n, n_steps + 1)
+    rec.record(core)
     y_prev = core.x[:, :, 0].copy()
     start = time.perf_counter()
     for k in range(n_steps):
@@ -202,14 +201,14 @@ def neighbour_oracle_rollout(scn: Scenario, seeds: Sequence[int]) -> Rollout:
                 o[:, j, base + 1] = rate[:, nb] / scale
         y_prev = y_now.copy()
         obs, _, _ = core.step(ctrl.act(o))
-        y[:, k + 1], u[:, k + 1], w[:, k + 1] = core.x[:, :, 0], core.u, core.w
+        rec.record(core)
     t = np.arange(n_steps + 1) * dt
     return Rollout(
         t=t,
-        y=y,
+        y=rec.y,
         y_ref=reference(scn.leader, t)[0],
-        u=u,
-        w=w,
+        u=rec.u,
+        w=rec.w,
         diverged=core.diverged.copy(),
         wall=time.perf_counter() - start,
     )
