@@ -819,8 +819,10 @@ def atcbaic_step(
 ) -> None:
     """One control tick of every agent of every env (the only kernel call of act).
 
-    Method-spec 4.6 steps 1-5 for agent j of env b, one stage function each (all
-    inlined, so the compiled body is one function). The body makes no array views:
+    The five steps of the digital implementation for agent j of env b (read the
+    observation, observer error and regressors, backstepping, control, forward-Euler
+    updates), one stage function each, all inlined: the compiled body is one
+    function. The body makes no array views:
     the state and parameters are addressed flat through the block starts, so numba
     emits no atomic reference counting inside the loops (a view per agent would
     cost two atomic updates per array; see :class:`StateBlocks`).
