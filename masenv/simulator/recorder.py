@@ -71,7 +71,7 @@ class TrajectoryRecorder:
     Raises
     ------
     ValueError
-        If a size is not an int >= 1 (``n_samples`` >= 0), before allocating.
+        If a size is not an integer >= 1 (``n_samples`` >= 0), before allocating.
     """
 
     def __init__(
@@ -83,7 +83,8 @@ class TrajectoryRecorder:
             ("n_samples", n_samples, 0),
             ("n_states", 1 if n_states is None else n_states, 1),
         ):
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+            whole = isinstance(value, (int, np.integer)) and type(value) is not bool
+            if not whole or value < low:
                 raise ValueError(f"TrajectoryRecorder.{name}: must be an int >= {low}")
         self.y: FloatArray = np.zeros((num_envs, n_samples, n_agents))
         self.u: FloatArray = np.zeros_like(self.y)

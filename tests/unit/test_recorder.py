@@ -110,6 +110,11 @@ def test_bad_sizes_name_the_field(args: tuple, field_name: str) -> None:
         TrajectoryRecorder(*args)
 
 
+def test_numpy_integers_are_sizes() -> None:
+    rec = TrajectoryRecorder(np.int64(S), np.int32(N), np.int64(3))
+    assert rec.y.shape == (S, 3, N)
+
+
 def test_bad_state_count_names_the_field() -> None:
     with pytest.raises(ValueError, match="n_states"):
         TrajectoryRecorder(S, N, 1, n_states=0)
