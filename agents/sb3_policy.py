@@ -292,7 +292,7 @@ class LearnedPolicy:
         return out
 
     @classmethod
-    def load(cls, path: str | Path) -> LearnedPolicy:
+    def load(cls, path: str | Path) -> LearnedPolicy:  # noqa: C901 (one check per field)
         """Read and validate a bundle written by :meth:`save` (CPU, no env attached).
 
         Raises
