@@ -658,7 +658,7 @@ def eval_scenario(
 ) -> Scenario:
     """The benchmark's scenario (``horizon``, per-seed ``x0_std``) at the RL period.
 
-    Like :func:`train.bench.benchmark.bench_scenario` but keeping ``substeps`` (or
+    Like :func:`train.bench.scoring.bench_scenario` but keeping ``substeps`` (or
     setting it to ``period``) instead of 1: learned policies act at the RL rate,
     the steppers integrate at the plant rate.
     """

@@ -1,6 +1,6 @@
 """Closed-loop rollouts of scripted policies and the trajectory record they return.
 
-Shared by the benchmark (:mod:`train.bench.benchmark`) and the learned-policy rollouts
+Shared by the benchmark (:mod:`train.bench.execute`) and the learned-policy rollouts
 of
 :mod:`agents.ppo`: both layers import these types from here, so ``agents`` never
 imports ``train``.

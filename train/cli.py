@@ -304,7 +304,7 @@ def _run_speed(args: argparse.Namespace) -> int:
 # --------------------------------------------------------------------------- bench
 @register_command
 def _add_bench(sub: SubParsers) -> None:
-    from train.bench.benchmark import add_arguments, cli
+    from train.bench.cli import add_arguments, cli
 
     p = sub.add_parser(
         "bench",

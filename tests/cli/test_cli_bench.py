@@ -27,7 +27,10 @@ import controllers
 from masenv import scenarios
 from masenv.simulator.config import LeaderConfig, scenario_to_json
 from masenv.simulator.core import BatchedCore
-from train.bench import benchmark
+from train.bench import execute, planning
+from train.bench import merge as bench_merge
+from train.bench import settings as bench_settings
+from train.bench import tasks as bench_tasks
 from train.cli import main
 from train.common.outputs import MANIFEST
 
@@ -178,17 +181,17 @@ def test_manifest_and_run_id_on_every_artefact(bench_run: tuple[Path, str]) -> N
             assert doc["run_id"].encode() in data  # PNG text chunk "masenv-run"
 
 
-def _small(**kw: object) -> benchmark.BenchConfig:
+def _small(**kw: object) -> bench_settings.BenchConfig:
     base = {"controllers": ("pid",), "seeds": (0, 1, 2), "horizon": 1.0}
-    return benchmark.BenchConfig(progress=False, figures=False, **{**base, **kw})
+    return bench_settings.BenchConfig(progress=False, figures=False, **{**base, **kw})
 
 
 def test_per_seed_results_do_not_depend_on_the_chunk_size() -> None:
     runs = {}
     for chunk in (1, 2, 3):
-        tasks = benchmark.plan(_small(chunk_size=chunk))
+        tasks = planning.plan(_small(chunk_size=chunk))
         assert len(tasks) == math.ceil(3 / chunk)
-        runs[chunk] = [benchmark.run_task(t) for t in tasks]
+        runs[chunk] = [execute.run_task(t) for t in tasks]
     for chunk in (2, 3):
         for metric in runs[1][0].metrics:
             a = np.concatenate([r.metrics[metric] for r in runs[1]])
@@ -202,41 +205,41 @@ def test_per_seed_results_do_not_depend_on_the_chunk_size() -> None:
 
 def test_merge_is_order_independent_and_refuses_bad_sets() -> None:
     cfg = _small(chunk_size=1)
-    results = benchmark.run_serial(benchmark.plan(cfg))
-    doc = benchmark.merge(cfg, results)
+    results = execute.run_serial(planning.plan(cfg))
+    doc = bench_merge.merge(cfg, results)
     shuffled = list(results)
     random.Random(0).shuffle(shuffled)
-    other = benchmark.merge(cfg, shuffled)
+    other = bench_merge.merge(cfg, shuffled)
     for d in (doc, other):
         for res in d["controllers"].values():
             res.pop("wall_s")
     assert other == doc
     with pytest.raises(ValueError, match="two results for task"):
-        benchmark.merge(cfg, [*results, results[0]])
+        bench_merge.merge(cfg, [*results, results[0]])
     with pytest.raises(ValueError, match="1 of 3 tasks have no result"):
-        benchmark.merge(cfg, results[1:])
-    foreign = benchmark.run_serial(benchmark.plan(_small(seeds=(7,))))
+        bench_merge.merge(cfg, results[1:])
+    foreign = execute.run_serial(planning.plan(_small(seeds=(7,))))
     with pytest.raises(ValueError, match="unknown task"):
-        benchmark.merge(cfg, [*results, *foreign])
+        bench_merge.merge(cfg, [*results, *foreign])
 
 
 def test_tasks_and_results_round_trip_through_json() -> None:
     cfg = _small(chunk_size=2, controller_options={"pid": {"kp": [1.0, 2.0, 3.0, 4.0]}})
-    tasks = benchmark.plan(cfg)
+    tasks = planning.plan(cfg)
     assert len({t.task_id for t in tasks}) == len(tasks)
-    assert [t.task_id for t in benchmark.plan(cfg)] == [t.task_id for t in tasks]
+    assert [t.task_id for t in planning.plan(cfg)] == [t.task_id for t in tasks]
     for task in tasks:
-        again = benchmark.BenchTask.from_dict(json.loads(json.dumps(task.to_dict())))
+        again = bench_tasks.BenchTask.from_dict(json.loads(json.dumps(task.to_dict())))
         assert again == task
         assert again.task_id == task.task_id
     assert tasks[0].options == (("kp", (1.0, 2.0, 3.0, 4.0)),)
     tampered = {**tasks[0].to_dict(), "seeds": [5]}
     with pytest.raises(ValueError, match="does not match"):
-        benchmark.BenchTask.from_dict(tampered)
+        bench_tasks.BenchTask.from_dict(tampered)
     # a different chunking or option changes the ids
-    assert tasks[0].task_id not in {t.task_id for t in benchmark.plan(_small())}
-    res = benchmark.run_task(tasks[0])
-    back = benchmark.TaskResult.from_dict(json.loads(json.dumps(res.to_dict())))
+    assert tasks[0].task_id not in {t.task_id for t in planning.plan(_small())}
+    res = execute.run_task(tasks[0])
+    back = bench_tasks.TaskResult.from_dict(json.loads(json.dumps(res.to_dict())))
     assert back.task_id == res.task_id
     for m in res.metrics:
         assert np.array_equal(back.metrics[m], res.metrics[m], equal_nan=True)
@@ -246,12 +249,12 @@ def test_tasks_and_results_round_trip_through_json() -> None:
     assert np.array_equal(back.diverged, res.diverged)
 
 
-def _peak_bytes(cfg: benchmark.BenchConfig) -> int:
-    tasks = benchmark.plan(cfg)
-    benchmark.run_task(tasks[0])  # compile and warm every cache outside the trace
+def _peak_bytes(cfg: bench_settings.BenchConfig) -> int:
+    tasks = planning.plan(cfg)
+    execute.run_task(tasks[0])  # compile and warm every cache outside the trace
     tracemalloc.start()
     try:
-        benchmark.run_serial(tasks)
+        execute.run_serial(tasks)
         return tracemalloc.get_traced_memory()[1]
     finally:
         tracemalloc.stop()

@@ -10,10 +10,10 @@ from pathlib import Path
 import pytest
 
 from train import simulate as simulate_mod
-from train.bench import benchmark
+from train.bench import bundles, execute
 from train.cli import main
 
-MODELS = Path(benchmark.MODELS_DIR)
+MODELS = Path(bundles.MODELS_DIR)
 
 
 class Tripwire(AssertionError):
@@ -25,7 +25,7 @@ def _no_simulation(monkeypatch: pytest.MonkeyPatch) -> None:
     def trip(*args: object, **kwargs: object) -> None:
         raise Tripwire("the command started simulating")
 
-    monkeypatch.setattr(benchmark, "run_task", trip)
+    monkeypatch.setattr(execute, "run_task", trip)
     monkeypatch.setattr(simulate_mod, "BatchedCore", trip)
 
 

@@ -14,7 +14,8 @@ from pathlib import Path
 import pytest
 
 from train import simulate as simulate_mod
-from train.bench import benchmark
+from train.bench import execute
+from train.bench import report as bench_report
 from train.cli import main
 from train.common import outputs
 
@@ -43,19 +44,19 @@ def test_interrupt_while_figures_are_written_keeps_the_old_results(
     assert "results.json" in before
     assert "trajectories_pid.png" in before
 
-    real = benchmark.write_figures
+    real = bench_report.write_figures
 
     def interrupted(doc, rolls, stage, run_id=""):  # type: ignore[no-untyped-def]
         real(doc, rolls, stage, run_id)  # every figure written, then Ctrl-C
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(benchmark, "write_figures", interrupted)
+    monkeypatch.setattr(bench_report, "write_figures", interrupted)
     with pytest.raises(KeyboardInterrupt):
         main([*BENCH, "--seeds", "1", "--out", str(out)])
     assert _snapshot(out) == before  # old results.* with old figures, nothing new
     assert _leftovers(tmp_path) == []
 
-    monkeypatch.setattr(benchmark, "write_figures", real)
+    monkeypatch.setattr(bench_report, "write_figures", real)
     assert main([*BENCH, "--seeds", "1", "--out", str(out)]) == 0  # replaces it
     doc = json.loads((out / "results.json").read_text())
     assert doc["seeds"] == [1]
@@ -138,13 +139,13 @@ def test_bench_without_matplotlib_skips_figures_before_the_run(
 ) -> None:
     _without_matplotlib(monkeypatch)
     seen: list[str] = []
-    real = benchmark.run_serial
+    real = execute.run_serial
 
     def spy(tasks, progress=False):  # type: ignore[no-untyped-def]
         seen.append(capsys.readouterr().err)  # what was said before the work
         return real(tasks, progress)
 
-    monkeypatch.setattr(benchmark, "run_serial", spy)
+    monkeypatch.setattr(execute, "run_serial", spy)
     out = tmp_path / "res"
     assert main([*BENCH, "--out", str(out)]) == 0
     assert seen == [

@@ -15,7 +15,9 @@ import numpy as np
 import pytest
 
 from tests.sweep_helpers import StopAfter
-from train.bench import benchmark
+from train.bench import execute, scoring
+from train.bench import settings as bench_settings
+from train.bench import tasks as bench_tasks
 from train.cli import main
 from train.sweep import command as sweep_mod
 from train.sweep.engines import LocalEngine, SweepError
@@ -86,7 +88,7 @@ def test_summary_rows_are_the_point_means(local_sweep: Path) -> None:
         assert row["rms"] == pytest.approx(rms, rel=1e-12)
     csv_lines = (res / "summary.csv").read_text().splitlines()
     assert csv_lines[0].startswith("point,dir,scenario,atcbaic.iota,controller,")
-    n_metrics = len(benchmark.METRICS)
+    n_metrics = len(scoring.METRICS)
     assert len(csv_lines) == 1 + 4 * 2 * 5 * n_metrics  # points x ctrl x agents x m
     table = (res / "summary.md").read_text()
     assert table.count("\n| [") == 8
@@ -153,7 +155,7 @@ def no_simulation(monkeypatch: pytest.MonkeyPatch) -> None:
     def trip(*args: object, **kwargs: object) -> None:
         raise Tripwire("the sweep started simulating")
 
-    monkeypatch.setattr(benchmark, "run_task", trip)
+    monkeypatch.setattr(execute, "run_task", trip)
 
 
 @pytest.mark.usefixtures("no_simulation")
@@ -247,14 +249,14 @@ def test_ray_options_are_checked_before_ray_starts(
 def test_failed_task_stops_the_sweep_and_keeps_the_finished_ones(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    real = benchmark.run_task
+    real = execute.run_task
 
-    def atcbaic_fails(task: benchmark.BenchTask) -> benchmark.TaskResult:
+    def atcbaic_fails(task: bench_tasks.BenchTask) -> bench_tasks.TaskResult:
         if task.controller == "atcbaic" and task.seeds[0] == 2:
             raise ValueError("the observer diverged (simulated bug)")
         return real(task)
 
-    monkeypatch.setattr(benchmark, "run_task", atcbaic_fails)
+    monkeypatch.setattr(execute, "run_task", atcbaic_fails)
     argv = ["sweep", "--engine", "local", "--controllers", "pid,atcbaic"]
     argv += ["--seeds", "0-3", "--chunk-size", "2", "--horizon", "0.5"]
     argv += ["--no-progress", "--out", str(tmp_path / "out")]
@@ -264,7 +266,7 @@ def test_failed_task_stops_the_sweep_and_keeps_the_finished_ones(
     assert "3 of 4 tasks are stored; rerun to resume" in err
     assert len(ResultStore(tmp_path / "out" / "store").entries()) == 3
     assert not (tmp_path / "out" / "results").exists()
-    monkeypatch.setattr(benchmark, "run_task", real)  # the bug fixed: resume
+    monkeypatch.setattr(execute, "run_task", real)  # the bug fixed: resume
     assert main(argv) == 0
     assert (
         "1 task run on local (1 at once), 3 from the store" in capsys.readouterr().out
@@ -325,7 +327,7 @@ def test_a_ray_cluster_that_cannot_be_reached_is_a_named_error(
     monkeypatch.setattr(engines, "require_ray", lambda: fake)
     monkeypatch.delenv("RAY_ADDRESS", raising=False)
     engine = engines.RayEngine(engines.RayOptions(address=address))
-    with pytest.raises(benchmark.BenchError) as info:
+    with pytest.raises(bench_settings.BenchError) as info:
         engine.__enter__()
     assert info.value.option == option
     assert str(info.value) == (

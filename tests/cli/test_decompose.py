@@ -24,7 +24,8 @@ from agents.rollout import rollout
 from agents.scripted import ScriptedPolicy
 from masenv import scenarios
 from masenv.scenarios import backlash
-from train.bench import benchmark, decompose
+from train.bench import decompose, pipeline, scoring
+from train.bench import settings as bench_settings
 from train.cli import main
 
 FAMILY = (
@@ -54,7 +55,7 @@ def test_rows_are_marked_and_fair_rows_match_the_bench():
     privileged = {k for k, v in dec.rows.items() if v["privileged"]}
     assert privileged == {"oracle-inverse", "ideal-actuator", "ideal+neighbours"}
     assert set(dec.to_dict()["fair_rows"]) & privileged == set()
-    cfg = benchmark.BenchConfig(
+    cfg = bench_settings.BenchConfig(
         scenario="default",
         controllers=("atcbaic-nocomp", "atcbaic"),
         seeds=seeds,
@@ -62,7 +63,7 @@ def test_rows_are_marked_and_fair_rows_match_the_bench():
         progress=False,
         figures=False,
     )
-    doc, _ = benchmark.run(cfg)
+    doc, _ = pipeline.run(cfg)
     for row, ctrl in (("nocomp", "atcbaic-nocomp"), ("identified", "atcbaic")):
         bench = [
             doc["controllers"][ctrl]["agents"][a]["rms"]["mean"] for a in doc["agents"]
@@ -86,7 +87,7 @@ def test_oracle_scenarios_change_one_thing():
 def test_neighbour_oracle_is_exact_on_a_rate_known_case():
     """A static leader and a graph chain at rest: the true rates are 0, the outputs
     are the initial ones; the oracle writes exactly those into the message slots."""
-    scn = benchmark.bench_scenario("default", 0.01, x0_std=0.0)
+    scn = scoring.bench_scenario("default", 0.01, x0_std=0.0)
     seen: list[np.ndarray] = []
     real_make = controllers.make
 
@@ -189,11 +190,11 @@ def test_bench_decompose_cli(tmp_path):
 
 def test_decomposition_rollout_of_fair_rows_uses_the_plain_bench_path():
     """The nocomp row is the bench's own rollout (no oracle code on its path)."""
-    scn = benchmark.bench_scenario("backlash-unknown", 2.0)
+    scn = scoring.bench_scenario("backlash-unknown", 2.0)
     ctx = controllers.ControlContext.from_scenario(scn)
     ro = rollout(scn, ScriptedPolicy(controllers.make("atcbaic-nocomp", ctx)), [100])
     dec = decompose.decompose("backlash-unknown", seeds=(100,), horizon=2.0)
-    per = benchmark.evaluate(scn, ro, (1.0, 2.0))
+    per = scoring.evaluate(scn, ro, (1.0, 2.0))
     np.testing.assert_array_equal(
         np.nanmean(per["rms"], axis=0), dec.rows["nocomp"]["rms"]
     )

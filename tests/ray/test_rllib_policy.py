@@ -23,7 +23,7 @@ from agents.rllib_policy import (
     RllibPolicy,
     normalize,
 )
-from train.bench import benchmark
+from train.bench import bundles
 
 DIM = 4
 SPACE = gym.spaces.Box(-100.0, 100.0, (DIM,), np.float32)
@@ -104,7 +104,7 @@ def test_modules_keep_separate_statistics() -> None:
 
 # ----------------------------------------------------------------- load_policy
 def test_load_policy_dispatches_sb3_bundles() -> None:
-    path = benchmark.policy_path("default", "ppo")
+    path = bundles.policy_path("default", "ppo")
     assert bundle_engine(path) == "sb3"
     pol = load_policy(path)
     assert isinstance(pol, LearnedPolicy)

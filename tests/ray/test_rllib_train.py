@@ -23,7 +23,9 @@ import torch
 
 from agents.policies import load_policy
 from agents.rllib_policy import RllibPolicy
-from train.bench import benchmark
+from train.bench import cli as bench_cli
+from train.bench import pipeline
+from train.bench import settings as bench_settings
 from train.learn.config import TrainConfig, apply_overrides
 from train.learn.rllib import check_supported, main
 from train.learn.rllib_config import (
@@ -140,8 +142,8 @@ def test_training_writes_every_artefact(tiny_run) -> None:
 
 def test_checkpoint_benches_as_the_ppo_row(tiny_run) -> None:
     path = str(tiny_run.out / "policy")
-    assert benchmark._policy_args([path]) == {"ppo": path}
-    cfg = benchmark.BenchConfig(
+    assert bench_cli.policy_args([path]) == {"ppo": path}
+    cfg = bench_settings.BenchConfig(
         controllers=("atcbaic", "ppo"),
         policies={"ppo": path},
         seeds=(0, 1),
@@ -149,13 +151,13 @@ def test_checkpoint_benches_as_the_ppo_row(tiny_run) -> None:
         progress=False,
         figures=False,
     )
-    doc, rolls = benchmark.run(cfg)
+    doc, rolls = pipeline.run(cfg)
     assert rolls["ppo"].y.shape == (1, 1001, 5)  # first seed, plant-rate samples
     assert np.isfinite(rolls["ppo"].y).all()
     rms = doc["controllers"]["ppo"]["agents"]["follower_0"]["rms"]["per_seed"]
     assert all(np.isfinite(rms))
     # a deterministic policy on common random numbers: the row repeats exactly
-    again, _ = benchmark.run(cfg)
+    again, _ = pipeline.run(cfg)
     assert again["controllers"]["ppo"]["agents"] == doc["controllers"]["ppo"]["agents"]
 
 
@@ -205,8 +207,8 @@ def test_per_type_policies_build_one_module_per_agent_type(local_ray, tmp_path) 
     assert last.obs_norm is not None
     counts = {m: s["count"] for m, s in last.obs_norm.items()}
     assert counts["ugv"] == pytest.approx(2 * counts["wmr"], rel=0.05)
-    ro = benchmark.run(
-        benchmark.BenchConfig(
+    ro = pipeline.run(
+        bench_settings.BenchConfig(
             controllers=("ppo",),
             policies={"ppo": str(res.policy_path)},
             seeds=(0,),

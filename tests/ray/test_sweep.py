@@ -27,7 +27,9 @@ import itertools
 import ray
 
 from tests.sweep_helpers import StopAfter
-from train.bench import benchmark
+from train.bench import execute, pipeline
+from train.bench import report as bench_report
+from train.bench import tasks as bench_tasks
 from train.sweep.command import run_sweep
 from train.sweep.engines import RayEngine, RayOptions, SweepError
 from train.sweep.grid import Axis, SweepConfig, SweepPlan, plan_sweep
@@ -73,7 +75,7 @@ def serial(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]
     """The serial bench document of every grid point, by point directory."""
     plan = _grid(tmp_path_factory.mktemp("unused"))
     return {
-        p.dirname: benchmark.run(cfg)[0]
+        p.dirname: pipeline.run(cfg)[0]
         for p, cfg in zip(plan.points, plan.configs, strict=True)
     }
 
@@ -91,8 +93,8 @@ def _assert_equal_docs(doc: dict[str, Any], ref: dict[str, Any]) -> None:
                 a = np.array(got["agents"][agent][metric]["per_seed"])
                 b = np.array(st["per_seed"])
                 assert a.tobytes() == b.tobytes(), (name, agent, metric)
-    assert benchmark.csv_text(doc) == benchmark.csv_text(ref)
-    assert benchmark.markdown_table(doc) == benchmark.markdown_table(ref)
+    assert bench_report.csv_text(doc) == bench_report.csv_text(ref)
+    assert bench_report.markdown_table(doc) == bench_report.markdown_table(ref)
     assert doc["claims"] == ref["claims"]
 
 
@@ -247,7 +249,7 @@ def test_killed_worker_task_is_retried_and_counted_once(
     assert store.entries() == sorted(ids)
     # the retried task's numbers are the serial ones
     task = next(t for t in plan.tasks if t.task_id == task_id)
-    ref = benchmark.run_task(task)
+    ref = execute.run_task(task)
     for metric, values in ref.metrics.items():
         assert entry[0].metrics[metric].tobytes() == values.tobytes()
     doc = _point_docs(outcome.results)["000-default"]
@@ -339,7 +341,7 @@ def test_a_task_that_raises_is_not_retried(cluster: Any, tmp_path: Path) -> None
     with the task named, and the results received before stay stored."""
     plan = _grid(tmp_path / "out", scenarios=("default",), axes=(), seeds=(0, 1))
     good = plan.tasks[0]
-    bad = benchmark.BenchTask(  # a learned row whose bundle has disappeared
+    bad = bench_tasks.BenchTask(  # a learned row whose bundle has disappeared
         scenario_json=good.scenario_json,
         controller="ppo",
         policy=str(tmp_path / "no-such-bundle"),

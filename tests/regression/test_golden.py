@@ -11,7 +11,8 @@ import json
 import numpy as np
 import pytest
 
-from train.bench import benchmark
+from train.bench import golden as bench_golden
+from train.bench import settings as bench_settings
 
 # Same code on the same kind of machine reproduces the trajectories bit for bit; the
 # tolerance only absorbs libm differences between CPUs (sin/exp last-bit rounding
@@ -22,16 +23,16 @@ ATOL = 1e-9
 
 @pytest.fixture(scope="module")
 def golden() -> dict:
-    if not benchmark.GOLDEN_PATH.exists():
+    if not bench_golden.GOLDEN_PATH.exists():
         pytest.fail(
-            f"{benchmark.GOLDEN_PATH} is missing: run masenv bench --write-golden"
+            f"{bench_golden.GOLDEN_PATH} is missing: run masenv bench --write-golden"
         )
-    return json.loads(benchmark.GOLDEN_PATH.read_text())
+    return json.loads(bench_golden.GOLDEN_PATH.read_text())
 
 
 @pytest.fixture(scope="module")
 def fresh() -> dict:
-    return benchmark.golden_document()
+    return bench_golden.golden_document()
 
 
 def test_golden_settings_match(golden: dict, fresh: dict) -> None:
@@ -39,7 +40,7 @@ def test_golden_settings_match(golden: dict, fresh: dict) -> None:
     assert set(fresh["controllers"]) == set(golden["controllers"])
 
 
-@pytest.mark.parametrize("name", benchmark.DEFAULT_CONTROLLERS)
+@pytest.mark.parametrize("name", bench_settings.DEFAULT_CONTROLLERS)
 def test_golden_metrics(golden: dict, fresh: dict, name: str) -> None:
     for agent, mets in golden["controllers"][name].items():
         for metric, values in mets.items():

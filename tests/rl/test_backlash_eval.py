@@ -9,18 +9,18 @@ import pytest
 from agents import LearnedPolicy
 from agents.residual import ResidualConfig
 from masenv import scenarios
-from train.bench import backlash_eval, benchmark
+from train.bench import backlash_eval, bundles
 
 
 def test_learned_row_follows_the_bundles_base_controller():
-    pol = LearnedPolicy.load(str(benchmark.policy_path("default", "ppo-residual")))
-    assert benchmark.learned_row(pol) == "ppo-residual"
+    pol = LearnedPolicy.load(str(bundles.policy_path("default", "ppo-residual")))
+    assert bundles.learned_row(pol) == "ppo-residual"
     pol.residual = dataclasses.replace(
         pol.residual, base_options={"backlash_compensation": False}
     )
-    assert benchmark.learned_row(pol) == "ppo-residual-nocomp"
+    assert bundles.learned_row(pol) == "ppo-residual-nocomp"
     pol.residual = ResidualConfig(base_options={"backlash_compensation": True})
-    assert benchmark.learned_row(pol) == "ppo-residual"
+    assert bundles.learned_row(pol) == "ppo-residual"
 
 
 def test_gain_split_arithmetic(monkeypatch):
@@ -55,10 +55,10 @@ def test_gain_split_arithmetic(monkeypatch):
     ],
 )
 def test_shipped_backlash_models_load_as_their_rows(scenario, row):
-    assert row in benchmark.available_learned(scenario)
-    path = benchmark.policy_path(scenario, row)
-    pol, _ = benchmark.load_policy(path)
-    assert benchmark.learned_row(pol) == row
+    assert row in bundles.available_learned(scenario)
+    path = bundles.policy_path(scenario, row)
+    pol, _ = bundles.load_policy(path)
+    assert bundles.learned_row(pol) == row
     assert (path / "PROVENANCE.md").exists()
     size = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
     assert size < 5 * 2**20

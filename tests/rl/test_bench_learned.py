@@ -7,7 +7,9 @@ import pytest
 from conftest import paper_types_scenario
 
 from agents import LearnedPolicy, rollout_learned
-from train.bench import benchmark
+from train.bench import bundles, pipeline
+from train.bench import cli as bench_cli
+from train.bench import settings as bench_settings
 
 
 @pytest.mark.parametrize("scenario", ["default", "backlash-mismatch"])
@@ -15,16 +17,16 @@ def test_shipped_models_exist_and_are_small(scenario: str) -> None:
     # ppo and ppo-residual ship for both; the sac and mappo rows exist (LEARNED)
     # but no sac or mappo model ships (issue 10: the best scratch learner is PPO)
     shipped = {"ppo", "ppo-residual"}
-    assert set(benchmark.available_learned(scenario)) == shipped
-    for kind in benchmark.available_learned(scenario):
-        path = benchmark.policy_path(scenario, kind)
+    assert set(bundles.available_learned(scenario)) == shipped
+    for kind in bundles.available_learned(scenario):
+        path = bundles.policy_path(scenario, kind)
         size = sum(p.stat().st_size for p in path.rglob("*") if p.is_file())
         assert size < 5 * 2**20, (path, size)
         assert (path / "PROVENANCE.md").exists()
 
 
 def test_bench_learned_rows_short_run(tmp_path: object) -> None:
-    cfg = benchmark.BenchConfig(
+    cfg = bench_settings.BenchConfig(
         scenario="backlash-mismatch",
         controllers=("atcbaic", "ppo-residual"),
         seeds=(0, 1),
@@ -32,7 +34,7 @@ def test_bench_learned_rows_short_run(tmp_path: object) -> None:
         progress=False,
         figures=False,
     )
-    doc, rolls = benchmark.run(cfg)
+    doc, rolls = pipeline.run(cfg)
     assert set(doc["controllers"]) == {"atcbaic", "ppo-residual"}
     for ro in rolls.values():
         assert ro.y.shape == (1, 6001, 5)  # first seed, plant-rate samples of 12 s
@@ -49,17 +51,17 @@ def test_bench_learned_rows_short_run(tmp_path: object) -> None:
 
 
 def test_policy_argument_is_routed_by_kind() -> None:
-    path = str(benchmark.policy_path("default", "ppo-residual"))
-    assert benchmark._policy_args([path]) == {"ppo-residual": path}
+    path = str(bundles.policy_path("default", "ppo-residual"))
+    assert bench_cli.policy_args([path]) == {"ppo-residual": path}
     with pytest.raises(ValueError, match="two ppo-residual"):
-        benchmark._policy_args([path, path])
+        bench_cli.policy_args([path, path])
 
 
 @pytest.mark.parametrize("kind", ["ppo", "ppo-residual"])
 def test_shipped_default_models_run_with_another_agent_count(kind: str) -> None:
     """Issue 8.7: the default model on an 8-agent scenario failed after the warm-up
     with a broadcast error; the policy input no longer depends on N."""
-    policy = LearnedPolicy.load(benchmark.policy_path("default", kind))
+    policy = LearnedPolicy.load(bundles.policy_path("default", kind))
     assert "agent_id" not in policy.policy_input.entries
     scn = paper_types_scenario(8, fan_in=2)
     horizon = 10.2 if kind == "ppo-residual" else 0.4

@@ -11,8 +11,9 @@ import controllers
 from agents import LearnedPolicy, rollout_learned
 from agents.ppo import build_ppo, critic_only, make_vec_env
 from agents.residual import ResidualConfig
+from agents.rollout import rollout
 from agents.scripted import ScriptedPolicy
-from train.bench.benchmark import bench_scenario, rollout
+from train.bench.scoring import bench_scenario
 from train.learn.config import PPOConfig, TrainConfig
 
 

@@ -192,7 +192,7 @@ def test_provenance_hashes_every_kernel_module() -> None:
 
 
 def test_runs_refuse_the_benchmark_test_seeds() -> None:
-    from train.bench.benchmark import BenchConfig
+    from train.bench.settings import BenchConfig
     from train.learn.config import TEST_SEEDS
 
     assert BenchConfig().seeds == TEST_SEEDS  # the guard follows the bench default

@@ -10,8 +10,9 @@ import shlex
 import numpy as np
 import pytest
 
-from train.bench import benchmark
-from train.bench.benchmark import BenchError
+from train.bench import cli as bench_cli
+from train.bench import planning
+from train.bench.settings import BenchError
 from train.cli import build_parser
 from train.sweep.grid import (
     MAX_AXIS_VALUES,
@@ -165,7 +166,7 @@ def test_plan_shares_the_tasks_an_axis_does_not_change() -> None:
     assert len({t.task_id for t in plan.tasks}) == len(plan.tasks)
     # every point's tasks are exactly what the serial bench plans for it
     for bench_cfg, ids in zip(plan.configs, plan.point_tasks, strict=True):
-        assert tuple(t.task_id for t in benchmark.plan(bench_cfg)) == ids
+        assert tuple(t.task_id for t in planning.plan(bench_cfg)) == ids
     pid_ids = [ids[chunks:] for ids in plan.point_tasks]
     assert pid_ids[0] == pid_ids[1] == pid_ids[2] != pid_ids[3]
     doc = plan.to_dict()
@@ -190,8 +191,8 @@ def test_point_bench_command_plans_the_same_tasks() -> None:
     command = plan.configs[0].command
     argv = shlex.split(command)[1:]  # drop "masenv"
     args = build_parser().parse_args([*argv, "--out", "unused"])
-    bench_cfg = benchmark.config_from_args(args)
-    assert tuple(t.task_id for t in benchmark.plan(bench_cfg)) == plan.point_tasks[0]
+    bench_cfg = bench_cli.config_from_args(args)
+    assert tuple(t.task_id for t in planning.plan(bench_cfg)) == plan.point_tasks[0]
 
 
 @pytest.mark.parametrize(

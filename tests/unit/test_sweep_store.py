@@ -11,8 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from train.bench import benchmark
-from train.bench.benchmark import BenchConfig, TaskResult
+from train.bench import execute as bench_execute
+from train.bench import planning
+from train.bench.settings import BenchConfig
+from train.bench.tasks import TaskResult
 from train.sweep.engines import execute, execution_stats
 from train.sweep.store import (
     MARKER,
@@ -30,7 +32,7 @@ def recorded() -> tuple[TaskResult, TaskStats]:
     cfg = BenchConfig(
         controllers=("pid",), seeds=(4, 2), horizon=0.5, progress=False, figures=False
     )
-    (task,) = benchmark.plan(cfg)
+    (task,) = planning.plan(cfg)
     assert task.record
     return execute(task.to_dict())
 
@@ -70,8 +72,8 @@ def test_execute_matches_run_task(recorded: tuple[TaskResult, TaskStats]) -> Non
     cfg = BenchConfig(
         controllers=("pid",), seeds=(4, 2), horizon=0.5, progress=False, figures=False
     )
-    (task,) = benchmark.plan(cfg)
-    _same(result, benchmark.run_task(task), walls=False)
+    (task,) = planning.plan(cfg)
+    _same(result, bench_execute.run_task(task), walls=False)
     assert stats.task_id == task.task_id
     assert stats.pid == os.getpid()
     assert stats.fingerprint == code_fingerprint()

@@ -52,12 +52,7 @@ from masenv import scenarios
 from masenv.scenarios import backlash
 from masenv.simulator import metrics
 from masenv.simulator.config import Scenario
-from train.bench.benchmark import (
-    bench_scenario,
-    learned_row,
-    load_policy,
-    parse_seeds,
-)
+from train.bench.bundles import learned_row, load_policy
 from train.bench.decompose import (
     ADAPTIVE_CONTROLLER,
     decompose,
@@ -65,6 +60,8 @@ from train.bench.decompose import (
     oracle_scenario,
     row_metrics,
 )
+from train.bench.scoring import bench_scenario
+from train.bench.settings import parse_seeds
 from train.common.outputs import write_file_atomic
 
 __all__ = ["SWEEP_FACTORS", "fair_rows", "gain_split", "report", "row", "sweep"]

@@ -9,7 +9,7 @@ its actuator nonlinearity, the neighbours' true output rates). They are marked
 (:data:`FAIR_ROWS` are the only rows a learned compensator may be ranked against).
 
 Rows (``R[row]`` is the team RMS: mean over agents of each agent's seed-mean RMS
-over the bench window, the number of :func:`train.bench.benchmark.claims`):
+over the bench window, the number of :func:`train.bench.merge.claims`):
 
 =====================  ==========  ==================================================
 row                    privileged  what changes w.r.t. the row above
@@ -278,7 +278,7 @@ def row_metrics(
     scn: Scenario, ro: Rollout, window: tuple[float, float]
 ) -> dict[str, Any]:
     """Per-agent seed-mean RMS and TV(u), their team means, divergences."""
-    from train.bench.benchmark import evaluate
+    from train.bench.scoring import evaluate
 
     per = evaluate(scn, ro, window)
     rms = np.nanmean(per["rms"], axis=0)
@@ -319,8 +319,9 @@ def decompose(
         Run the neighbour-oracle row (a Python-loop rollout, slower than the
         others); without it ``chain`` and ``rest`` are ``nan``.
     """
+    from agents.rollout import rollout
     from agents.scripted import ScriptedPolicy
-    from train.bench.benchmark import bench_scenario, rollout
+    from train.bench.scoring import bench_scenario
 
     base = bench_scenario(scenarios.resolve(scenario), horizon, x0_std)
     win = window or metrics.default_window(np.array([0.0, horizon]))

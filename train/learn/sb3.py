@@ -13,7 +13,7 @@
 The evaluation callback runs the current deterministic policy on held-out
 validation seeds with :func:`agents.ppo.rollout_learned` (plant-rate samples,
 common random numbers) and scores it with the benchmark's metrics
-(:func:`train.bench.benchmark.evaluate`, second half of the horizon): mean RMS tracking
+(:func:`train.bench.scoring.evaluate`, second half of the horizon): mean RMS tracking
 error, not only reward.
 """
 
@@ -58,7 +58,7 @@ from agents.sac import build_sac
 from masenv import scenarios
 from masenv.simulator import metrics
 from masenv.simulator.config import Scenario
-from train.bench.benchmark import evaluate
+from train.bench.scoring import evaluate
 from train.learn.config import (
     PPOConfig,
     SACConfig,
@@ -128,7 +128,7 @@ def evaluate_policy(
         ``diverged`` (count); RMS in output units; per-agent values are means
         over seeds of the second-half metrics (nan for diverged seeds).
     """
-    from train.bench.benchmark import bench_scenario
+    from train.bench.scoring import bench_scenario
 
     ro = rollout_learned(policy, scenario, seeds, horizon, x0_std)
     scn = bench_scenario(scenario, horizon, x0_std)

@@ -3,8 +3,8 @@
 A sweep is the Cartesian product of scenarios and controller-parameter values
 (``--set NAME.FIELD=V1,V2,...``), every grid point a full ``masenv bench`` run
 (every controller on every seed). Each point is planned by
-:func:`train.bench.benchmark.plan` into the same
-:class:`~train.bench.benchmark.BenchTask` s the
+:func:`train.bench.planning.plan` into the same
+:class:`~train.bench.tasks.BenchTask` s the
 serial bench runs, so the per-seed numbers of a sweep are the serial bench's, bit
 for bit::
 
@@ -45,17 +45,16 @@ Faults and restarts
     rerun of an interrupted (or failed) sweep reads the store and runs only the
     tasks without a valid entry; an entry written by other code (a different
     :func:`code_fingerprint`: sources of ``masenv``, ``controllers``, ``agents``,
-    ``train/bench/benchmark.py``, NumPy/numba versions) is run again. The store is a
-    content-addressed cache: a sweep that adds seeds (with the same chunk size)
+    the bench modules that run a task, NumPy/numba versions) is run again. The store
+    is a content-addressed cache: a sweep that adds seeds (with the same chunk size)
     or grid values to an earlier one reuses the tasks they share.
 
 Determinism
     Workers rebuild each task from its JSON form and check its id (same masenv
     version) and return their code fingerprint; a result from a worker running
     other code stops the sweep. Env b of a batch is bit-identical to a single env
-    seeded alike (:mod:`train.bench.benchmark`), so which worker runs a task and in
-    which
-    order changes no number, only ``wall_s``.
+    seeded alike (:mod:`train.bench.execute`), so which worker runs a task and in
+    which order changes no number, only ``wall_s``.
 """
 
 from __future__ import annotations
@@ -72,8 +71,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from train.bench import benchmark
-from train.bench.benchmark import BenchError, BenchTask, TaskResult
+from train.bench import cli as bench_cli
+from train.bench import settings as bench_settings
+from train.bench.settings import BenchError
+from train.bench.tasks import BenchTask, TaskResult
 from train.common.outputs import figures_skip_reason, write_file_atomic
 from train.sweep.engines import (
     DEFAULT_MAX_RETRIES,
@@ -264,7 +265,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--controllers",
-        default=",".join(benchmark.DEFAULT_CONTROLLERS),
+        default=",".join(bench_settings.DEFAULT_CONTROLLERS),
         help="comma list run at every grid point (default: the five scripted "
         "controllers; ppo / ppo-residual use the shipped or --policy bundles)",
     )
@@ -294,8 +295,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--chunk-size",
         type=int,
-        default=benchmark.DEFAULT_CHUNK,
-        help=f"seeds per task (default {benchmark.DEFAULT_CHUNK}); results do not "
+        default=bench_settings.DEFAULT_CHUNK,
+        help=f"seeds per task (default {bench_settings.DEFAULT_CHUNK}); results do not "
         "depend on it, stored tasks are reused only at the same chunk size",
     )
     parser.add_argument(
@@ -348,8 +349,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def config_from_args(args: argparse.Namespace) -> tuple[SweepConfig, RayOptions | None]:
     """A checked :class:`SweepConfig` (and the Ray options) from CLI arguments."""
-    seeds, seeds_text = benchmark.seeds_from_args(args)
-    policies = benchmark.policy_args(args.policy)
+    seeds, seeds_text = bench_cli.seeds_from_args(args)
+    policies = bench_cli.policy_args(args.policy)
     listed = tuple(c.strip() for c in args.controllers.split(",") if c.strip())
     unused = sorted(set(policies) - set(listed))
     if unused:

@@ -1,9 +1,9 @@
 """Engines of a sweep: tasks in this process or as Ray tasks on a cluster.
 
-An engine runs :class:`~train.bench.benchmark.BenchTask` s and hands every result to a
+An engine runs :class:`~train.bench.tasks.BenchTask` s and hands every result to a
 callback in the driver as it arrives (which stores it). :func:`execute` is what a
 worker runs: it rebuilds the task from its JSON form (checking its id), runs
-:func:`train.bench.benchmark.run_task` and returns the result with its
+:func:`train.bench.execute.run_task` and returns the result with its
 :class:`~train.sweep.store.TaskStats`. :class:`RayEngine` submits one Ray task
 per BenchTask (one CPU each, ``max_retries`` re-executions when the worker
 process dies, none for exceptions, which are deterministic) and keeps a bounded
@@ -25,8 +25,9 @@ from typing import Any, Protocol
 import numpy as np
 
 from masenv.simulator.validation import check_int
-from train.bench import benchmark
-from train.bench.benchmark import BenchError, BenchTask, TaskResult
+from train.bench import execute as bench_execute
+from train.bench.settings import BenchError
+from train.bench.tasks import BenchTask, TaskResult
 from train.sweep.store import TaskStats, code_fingerprint
 
 __all__ = [
@@ -69,7 +70,7 @@ def execute(task_data: Mapping[str, Any]) -> tuple[TaskResult, TaskStats]:
     """
     start, cpu = time.time(), time.process_time()
     task = BenchTask.from_dict(task_data)
-    result = benchmark.run_task(task)
+    result = bench_execute.run_task(task)
     stats = TaskStats(
         task_id=task.task_id,
         start=start,

@@ -4,7 +4,7 @@ A sweep is the Cartesian product ``scenarios x axis_1 x axis_2 x ...`` (the last
 axis varies fastest); an :class:`Axis` holds the values of one controller
 parameter (one ``--set NAME.FIELD=VALUES`` option, :func:`parse_values`). Every
 :class:`GridPoint` is one ``masenv bench`` run (:meth:`SweepConfig.bench_config`),
-planned by :func:`train.bench.benchmark.plan` into the tasks the serial bench runs;
+planned by :func:`train.bench.planning.plan` into the tasks the serial bench runs;
 :func:`plan_sweep` checks every point before anything runs and keeps each
 distinct task once (a controller without an axis has the same tasks at every
 value of it).
@@ -26,8 +26,10 @@ import numpy as np
 
 from agents.rollout import BENCH_X0_STD
 from masenv.simulator.validation import OptionError, check_int
-from train.bench import benchmark
-from train.bench.benchmark import BenchConfig, BenchError, BenchTask
+from train.bench import planning
+from train.bench import settings as bench_settings
+from train.bench.settings import BenchConfig, BenchError
+from train.bench.tasks import BenchTask
 from train.sweep.store import code_fingerprint
 
 __all__ = [
@@ -247,17 +249,17 @@ class SweepConfig:
     ``scenarios`` are registered names or scenario JSON files; ``axes`` the
     controller-parameter axes (:class:`Axis`); ``controllers``, ``seeds``,
     ``horizon``, ``chunk_size``, ``x0_std``, ``window`` and ``policies`` mean what
-    they mean in :class:`~train.bench.benchmark.BenchConfig` and are checked by it.
+    they mean in :class:`~train.bench.settings.BenchConfig` and are checked by it.
     ``seeds_text`` is how the seeds were given (for the points' bench commands).
     """
 
     scenarios: tuple[str, ...] = ("default",)
-    controllers: tuple[str, ...] = benchmark.DEFAULT_CONTROLLERS
+    controllers: tuple[str, ...] = bench_settings.DEFAULT_CONTROLLERS
     axes: tuple[Axis, ...] = ()
     seeds: tuple[int, ...] = (0, 1, 2, 3, 4)
     seeds_text: str = ""
     horizon: float = 40.0
-    chunk_size: int = benchmark.DEFAULT_CHUNK
+    chunk_size: int = bench_settings.DEFAULT_CHUNK
     x0_std: float = BENCH_X0_STD
     window: tuple[float, float] | None = None
     policies: dict[str, str] = field(default_factory=dict)
@@ -336,7 +338,7 @@ class SweepConfig:
             seeds,
             f"--horizon {self.horizon:g}",
         ]
-        if self.chunk_size != benchmark.DEFAULT_CHUNK:
+        if self.chunk_size != bench_settings.DEFAULT_CHUNK:
             parts.append(f"--chunk-size {self.chunk_size}")
         parts += [f"--policy {shlex.quote(p)}" for p in self.policies.values()]
         for ctrl, opts in options.items():
@@ -413,7 +415,7 @@ class SweepPlan:
     configs : tuple of BenchConfig
         The bench configuration of every point.
     point_tasks : tuple of tuple of str
-        The task ids of every point, in :func:`train.bench.benchmark.plan` order.
+        The task ids of every point, in :func:`train.bench.planning.plan` order.
     tasks : tuple of BenchTask
         Every distinct task once, in the order of first use.
     """
@@ -470,7 +472,7 @@ def plan_sweep(cfg: SweepConfig) -> SweepPlan:
     Raises
     ------
     BenchError
-        For anything :func:`train.bench.benchmark.plan` refuses at any point (unknown
+        For anything :func:`train.bench.planning.plan` refuses at any point (unknown
         scenario or controller, a bad option value, a missing policy bundle, a
         window outside the horizon, a chunk over the memory bound); the message
         names the point. Nothing is simulated.
@@ -483,7 +485,7 @@ def plan_sweep(cfg: SweepConfig) -> SweepPlan:
             point.scenario, point.options(cfg.axes), out=point.dirname
         )
         try:
-            tasks = benchmark.plan(bench_cfg)
+            tasks = planning.plan(bench_cfg)
         except OptionError as exc:
             where = f"grid point {point.dirname}: " if cfg.axes else ""
             option = "--scenarios" if exc.option == "--scenario" else exc.option

@@ -2,8 +2,8 @@
 
 ``OUT/results/`` is written atomically once every task is done
 (:class:`train.common.outputs.RunDirectory`): one directory per grid point holding what
-``masenv bench`` writes for it (:func:`train.bench.benchmark.merge` and
-:func:`train.bench.benchmark.write`), and across the grid ``index.json`` (grid, points,
+``masenv bench`` writes for it (:func:`train.bench.merge.merge` and
+:func:`train.bench.report.write`), and across the grid ``index.json`` (grid, points,
 claims, execution statistics), ``summary.md`` and ``summary.csv``.
 """
 
@@ -17,8 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from train.bench import benchmark
-from train.bench.benchmark import TaskResult
+from train.bench import merge as bench_merge
+from train.bench import report as bench_report
+from train.bench.tasks import TaskResult
 from train.common.outputs import RunDirectory
 from train.sweep.grid import SWEEP_FORMAT, SweepPlan, grid_dict
 from train.sweep.store import code_fingerprint
@@ -138,7 +139,7 @@ def write_report(
     """Merge every point (the bench's ``merge``) and write ``OUT/results``.
 
     Each point's directory is what ``masenv bench`` writes
-    (:func:`train.bench.benchmark.write`); ``index.json``, ``summary.md`` and
+    (:func:`train.bench.report.write`); ``index.json``, ``summary.md`` and
     ``summary.csv`` sit next to them. The whole directory replaces the previous
     one atomically.
     """
@@ -149,11 +150,11 @@ def write_report(
             plan.points, plan.configs, plan.point_tasks, strict=True
         ):
             rows = [results[i] for i in ids]
-            doc = benchmark.merge(bench_cfg, rows)
+            doc = bench_merge.merge(bench_cfg, rows)
             docs.append(doc)
-            benchmark.write(
+            bench_report.write(
                 doc,
-                benchmark.figure_traces(rows),
+                bench_merge.figure_traces(rows),
                 stage / point.dirname,
                 figures=figures,
             )

@@ -56,7 +56,7 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
-from train.bench import benchmark
+from train.bench import settings as bench_settings
 from train.common.outputs import write_file_atomic
 from train.sweep.command import run_sweep
 from train.sweep.engines import RayEngine, RayOptions, require_ray
@@ -86,7 +86,7 @@ def _cluster(num_cpus: int) -> Iterator[None]:
             warm = _plan(
                 Path(tmp) / "warm",
                 scenarios=("default",),
-                controllers=benchmark.DEFAULT_CONTROLLERS,
+                controllers=bench_settings.DEFAULT_CONTROLLERS,
                 seeds=tuple(range(num_cpus)),
                 chunk_size=1,
                 horizon=0.2,
@@ -312,9 +312,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     w.add_argument("--workers", type=_ints, default=[1, 2])
     w.add_argument("--rounds", type=int, default=3)
     w.add_argument("--scenarios", default="default,comm-delay")
-    w.add_argument("--controllers", default=",".join(benchmark.DEFAULT_CONTROLLERS))
+    w.add_argument(
+        "--controllers", default=",".join(bench_settings.DEFAULT_CONTROLLERS)
+    )
     w.add_argument("--num-seeds", type=int, default=32)
-    w.add_argument("--chunk-size", type=int, default=benchmark.DEFAULT_CHUNK)
+    w.add_argument("--chunk-size", type=int, default=bench_settings.DEFAULT_CHUNK)
     w.add_argument("--horizon", type=float, default=40.0)
     t = sub.add_parser("task-size", help="scheduling overhead per task size")
     t.add_argument("--chunks", type=_ints, default=[1, 2, 4, 8, 16])

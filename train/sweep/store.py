@@ -1,6 +1,6 @@
 """The results store of a sweep: one file per finished task, written atomically.
 
-``OUT/store/<task_id>.npz`` holds a :class:`~train.bench.benchmark.TaskResult` (metrics
+``OUT/store/<task_id>.npz`` holds a :class:`~train.bench.tasks.TaskResult` (metrics
 and divergence flags exactly, the first-seed trajectory of a recording task) and
 its :class:`TaskStats` (where and how long it ran). The store is keyed by the
 task id, the SHA-256 of the task's content, so it is idempotent (writing a
@@ -29,8 +29,7 @@ from typing import Any
 import numpy as np
 
 from agents.rollout import Rollout
-from train.bench import benchmark
-from train.bench.benchmark import TaskResult
+from train.bench.tasks import TaskResult
 from train.common.outputs import write_file_atomic
 
 __all__ = [
@@ -52,7 +51,16 @@ STORE_DIR = "store"
 #: Lock file held while a sweep writes into its directory.
 LOCK = ".sweep.lock"
 #: Sources whose content decides a task's numbers (see :func:`code_fingerprint`).
-RESULT_SOURCES = ("masenv", "controllers", "agents", "train/bench/benchmark.py")
+RESULT_SOURCES = (
+    "masenv",
+    "controllers",
+    "agents",
+    "train/bench/settings.py",
+    "train/bench/scoring.py",
+    "train/bench/bundles.py",
+    "train/bench/tasks.py",
+    "train/bench/execute.py",
+)
 
 
 # ------------------------------------------------------------------- fingerprint
@@ -66,7 +74,7 @@ def code_fingerprint() -> str:
     """
     import numba
 
-    root = Path(benchmark.__file__).resolve().parent.parent
+    root = Path(__file__).resolve().parents[2]
     h = hashlib.sha256()
     for source in RESULT_SOURCES:
         path = root / source
@@ -131,7 +139,7 @@ _UNREADABLE = (
 class ResultStore:
     """Finished tasks, one ``<task_id>.npz`` file each, written atomically.
 
-    An entry holds the :class:`~train.bench.benchmark.TaskResult` (metrics and
+    An entry holds the :class:`~train.bench.tasks.TaskResult` (metrics and
     divergence flags as float64 / bool arrays, exactly; the first-seed trajectory
     of a recording task) and its :class:`TaskStats`. :meth:`load` returns ``None``
     for a missing, unreadable or foreign entry (another task id, another store
