@@ -270,14 +270,15 @@ def _add_speed(sub: SubParsers) -> None:
 
 
 def _run_speed(args: argparse.Namespace) -> int:
-    from train.speed.command import BenchSettings, format_markdown, run_speed
+    from train.speed.command import run_speed
+    from train.speed.markdown import format_markdown
+    from train.speed.ppo_cases import PPO_CASES
+    from train.speed.registry import BenchSettings
 
     # closed-loop controller cases live in train/ (they need the controllers)
     with contextlib.suppress(ImportError):
         import train.speed.cases  # noqa: F401
     importlib.import_module("train.speed.clients")  # client cases (skip w/o torchrl)
-
-    from train.speed.command import PPO_CASES
 
     cases = args.cases
     if args.ppo:

@@ -12,14 +12,14 @@ import numpy as np
 import pytest
 
 from train.speed import clients as sc
-from train.speed import command as speed
+from train.speed import registry as speed_registry
 
-SETTINGS = speed.BenchSettings(repeats=1, seconds=0.1, batch=4, memory_steps=0)
+SETTINGS = speed_registry.BenchSettings(repeats=1, seconds=0.1, batch=4, memory_steps=0)
 
 
 def test_cases_are_registered_as_default_cases() -> None:
     for key in ("torchrl_pz", "torchrl_batched", "pz_layer"):
-        assert speed.CASES[key].default
+        assert speed_registry.CASES[key].default
 
 
 def test_python_layer_case_runs_the_real_env_without_physics() -> None:
@@ -40,7 +40,7 @@ def test_torchrl_cases_step_their_envs(key: str) -> None:
     pytest.importorskip("torchrl")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        runner = speed.CASES[key].build(SETTINGS)
+        runner = speed_registry.CASES[key].build(SETTINGS)
         runner.prepare()
         runner.run(5)
     assert runner.units_per_step == (SETTINGS.batch if key == "torchrl_batched" else 1)
@@ -60,5 +60,5 @@ def test_torchrl_cases_report_not_installed(monkeypatch) -> None:
 
     monkeypatch.setattr(builtins, "__import__", no_torchrl)
     for key in ("torchrl_pz", "torchrl_batched"):
-        with pytest.raises(speed.CaseUnavailable, match="clients extra"):
-            speed.CASES[key].build(SETTINGS)
+        with pytest.raises(speed_registry.CaseUnavailable, match="clients extra"):
+            speed_registry.CASES[key].build(SETTINGS)

@@ -11,6 +11,10 @@ import pytest
 
 from train.cli import main
 from train.speed import command as speed
+from train.speed import harness as speed_harness
+from train.speed import loops as speed_loops
+from train.speed import markdown as speed_markdown
+from train.speed import registry as speed_registry
 
 #: pettingzoo.test imports a deprecated module shim on first use
 OLD_API_WARNING = "ignore:The old environment creation API:DeprecationWarning"
@@ -20,15 +24,17 @@ TINY = ["--repeats", "1", "--seconds", "0.1", "--batch", "32", "--memory-steps",
 
 @pytest.fixture
 def extra_case() -> Iterator[str]:
-    def build(settings: speed.BenchSettings) -> speed.Runner:
-        raise speed.CaseUnavailable("not on this machine")
+    def build(settings: speed_registry.BenchSettings) -> speed_registry.Runner:
+        raise speed_registry.CaseUnavailable("not on this machine")
 
     key = "test_unavailable"
-    speed.register_case(
-        speed.Case(key=key, label="(x) unavailable", build=build, default=False)
+    speed_registry.register_case(
+        speed_registry.Case(
+            key=key, label="(x) unavailable", build=build, default=False
+        )
     )
     yield key
-    del speed.CASES[key]
+    del speed_registry.CASES[key]
 
 
 def test_speed_cli_reports_all_four_cases(
@@ -67,7 +73,7 @@ def test_speed_cli_reports_all_four_cases(
 
 
 def test_skipped_case_and_selection(extra_case: str) -> None:
-    settings = speed.BenchSettings(
+    settings = speed_registry.BenchSettings(
         repeats=2, seconds=0.05, memory_steps=0, cases=("floor", extra_case)
     )
     result = speed.run_speed(settings)
@@ -91,7 +97,7 @@ def test_skipped_case_and_selection(extra_case: str) -> None:
     assert result["memory"] is None
     by_key = {t["key"]: t for t in result["targets"]}
     assert by_key["parallel_env_rate"]["passed"] is None
-    text = speed.format_markdown(result)
+    text = speed_markdown.format_markdown(result)
     assert "skipped: not on this machine" in text
     assert "n/a" in text
 
@@ -102,9 +108,9 @@ def test_unknown_case_and_bad_settings_are_errors(
     assert main(["speed", "--cases", "nope"]) == 2
     assert "unknown benchmark case(s) ['nope']" in capsys.readouterr().err
     with pytest.raises(ValueError, match="repeats"):
-        speed.BenchSettings(repeats=0)
+        speed_registry.BenchSettings(repeats=0)
     with pytest.raises(ValueError, match="already registered"):
-        speed.register_case(speed.CASES["floor"])
+        speed_registry.register_case(speed_registry.CASES["floor"])
 
 
 @pytest.mark.filterwarnings(OLD_API_WARNING)
@@ -113,7 +119,7 @@ def test_floor_env_passes_the_parallel_api_test() -> None:
 
     from masenv import scenarios
 
-    parallel_api_test(speed.FloorEnv(scenarios.get("default")), num_cycles=20)
+    parallel_api_test(speed_loops.FloorEnv(scenarios.get("default")), num_cycles=20)
 
 
 def test_vmas_cases_report_not_installed_without_vmas(
@@ -123,7 +129,7 @@ def test_vmas_cases_report_not_installed_without_vmas(
     import sys
 
     monkeypatch.setitem(sys.modules, "vmas", None)  # import vmas -> ImportError
-    settings = speed.BenchSettings(
+    settings = speed_registry.BenchSettings(
         repeats=1,
         seconds=0.05,
         batch=8,
@@ -139,7 +145,7 @@ def test_vmas_cases_report_not_installed_without_vmas(
     by_key = {t["key"]: t for t in result["targets"]}
     assert by_key["batched_vs_vmas"]["value"] is None
     assert by_key["batched_vs_vmas"]["passed"] is None
-    assert "skipped: vmas is not installed" in speed.format_markdown(result)
+    assert "skipped: vmas is not installed" in speed_markdown.format_markdown(result)
 
 
 def test_vmas_ratio_is_the_per_round_median() -> None:
@@ -150,14 +156,14 @@ def test_vmas_ratio_is_the_per_round_median() -> None:
             "vmas": {"status": "ok", "rates": [100.0, 100.0, 100.0]},
         }
     }
-    assert speed.TARGETS["batched_vs_vmas"].value(result) == 2.5
+    assert speed_registry.TARGETS["batched_vs_vmas"].value(result) == 2.5
 
 
 def test_memory_check_measures_steps_not_resets() -> None:
     """Regression: random actions diverged the open loop within the 10 L run and the
     resets' transient buffers (+149 KiB) were reported as growth with episode length.
     Both runs now step inside one episode, so what is compared is the steps alone."""
-    mem = speed.measure_memory(steps=200)
+    mem = speed_harness.measure_memory(steps=200)
     assert mem["episodes_reset"] == 0
     assert mem["flat"]
-    assert mem["tracemalloc_growth_kib"] < speed.MEMORY_FLAT_BYTES / 1024
+    assert mem["tracemalloc_growth_kib"] < speed_registry.MEMORY_FLAT_BYTES / 1024

@@ -16,7 +16,7 @@ from typing import Any
 import controllers
 from masenv import scenarios
 from masenv.simulator.core import BatchedCore
-from train.speed.command import (
+from train.speed.registry import (
     CASES,
     BenchSettings,
     Case,

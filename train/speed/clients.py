@@ -1,6 +1,6 @@
 """MARL-client throughput cases of ``masenv speed`` (issue 8).
 
-Importing this module registers, with :func:`train.speed.command.register_case`:
+Importing this module registers, with :func:`train.speed.registry.register_case`:
 
 * ``torchrl_pz``: TorchRL's ``PettingZooWrapper`` over the ParallelEnv (one env,
   the stacked infos and the global state included), stepped with
@@ -28,7 +28,7 @@ import numpy as np
 
 from masenv.clients.pettingzoo_env import ConsensusEnv
 from masenv.simulator.core import BatchedCore
-from train.speed.command import (
+from train.speed.registry import (
     CASES,
     PRESAMPLE,
     PRESAMPLE_BATCHED,
@@ -173,13 +173,13 @@ class NullCore:
 
 def _build_pz_layer(settings: BenchSettings) -> Runner:
     from masenv import scenarios
-    from train.speed.command import _ParallelLoop  # case (1)'s loop, over the null core
+    from train.speed.loops import ParallelLoop  # case (1)'s loop, over the null core
 
     env = ConsensusEnv(scenarios.get(settings.scenario))
     null = NullCore(env.core)
     env.core = null  # type: ignore[assignment]
     env._core_step = null.step
-    return _ParallelLoop(env, env.scenario.sim.env_dt, settings.seed)
+    return ParallelLoop(env, env.scenario.sim.env_dt, settings.seed)
 
 
 if "torchrl_pz" not in CASES:
