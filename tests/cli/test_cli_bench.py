@@ -83,7 +83,7 @@ def bench_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
         "--chunk-size",
         "1",
         "--set",
-        "pid.backlash_compensation=False",
+        "pid.backlash_compensation=false",
         "--out",
         str(out),
         "--no-progress",

@@ -74,7 +74,12 @@ def _train(out: Path, rl: RllibSettings | None = None, **extra: object):
 def _flags(settings: dict[str, object]) -> list[str]:
     out = []
     for key, value in settings.items():
-        text = repr(value) if isinstance(value, tuple) else str(value)
+        if isinstance(value, tuple):
+            text = repr(value)
+        elif isinstance(value, bool) or value is None:
+            text = json.dumps(value)  # the --set spelling: true, false, null
+        else:
+            text = str(value)
         out += ["--set", f"{key}={text}"]
     return out
 

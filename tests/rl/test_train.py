@@ -156,7 +156,7 @@ def test_overrides_are_typed_and_validated() -> None:
             parse_override("residual.beta=(1, 2, 3, 4, 5)"),
             parse_override("residual.beta_floor=1"),
             parse_override("eval_seeds=7,8"),
-            parse_override("ppo.target_kl=none"),
+            parse_override("ppo.target_kl=null"),
         ],
     )
     assert cfg.ppo.net_arch == (32, 32)

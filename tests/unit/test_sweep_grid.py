@@ -32,7 +32,7 @@ from train.sweep.grid import (
         ("0.01,0.02,0.05", (0.01, 0.02, 0.05)),
         ("0.01", (0.01,)),
         ("3", (3,)),
-        ("True, False", (True, False)),
+        ("true, false", (True, False)),
         ("zero,measured", ("zero", "measured")),
         ("'a,b',c", ("a,b", "c")),  # quoted commas do not split
         ("(8, 8, 4, 2)", ((8, 8, 4, 2),)),  # one tuple-valued value

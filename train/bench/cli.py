@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import ast
 import sys
 import time
 from collections.abc import Sequence
@@ -26,6 +25,7 @@ from train.bench.settings import (
     parse_seeds,
 )
 from train.common.outputs import check_target, figures_skip_reason
+from train.common.overrides import controller_field, parse_value, split_assignment
 
 __all__ = ["add_arguments", "cli", "config_from_args", "policy_args", "seeds_from_args"]
 
@@ -48,8 +48,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="NAME.FIELD=VALUE",
-        help="override a controller parameter, e.g. atcbaic.observer_init=zero "
-        "(repeatable; fields of the controller's parameter dataclass)",
+        help="override a controller parameter, e.g. atcbaic.observer_init=zero or "
+        "pid.backlash_compensation=false (repeatable; fields of the controller's "
+        "parameter dataclass; values: JSON literals, tuples, else the text)",
     )
     parser.add_argument(
         "--policy",
@@ -195,20 +196,14 @@ def cli(args: argparse.Namespace) -> int:
 
 
 def _option_args(items: Sequence[str]) -> dict[str, dict[str, Any]]:
-    """Parse ``--set name.field=value`` (value: a Python literal, else a string)."""
+    """Parse ``--set name.field=value`` (:func:`train.common.overrides.parse_value`)."""
     out: dict[str, dict[str, Any]] = {}
     for item in items:
-        key, sep, text = item.partition("=")
-        name, dot, fld = key.rpartition(".")
-        if not sep or not dot or not name or not fld:
-            raise BenchError(f"--set: expected NAME.FIELD=VALUE, got {item!r}", "--set")
-        try:
-            value: Any = ast.literal_eval(text)
-        except (ValueError, SyntaxError, MemoryError, RecursionError):
-            value = text
+        key, text = split_assignment(item, "NAME.FIELD=VALUE")
+        name, fld = controller_field(key, item)
         if fld in out.get(name, {}):
             raise BenchError(f"--set: {name}.{fld} given twice", "--set")
-        out.setdefault(name, {})[fld] = value
+        out.setdefault(name, {})[fld] = parse_value(text, key)
     return out
 
 

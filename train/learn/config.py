@@ -16,7 +16,6 @@ disjoint by default.
 from __future__ import annotations
 
 import argparse
-import ast
 import dataclasses
 import math
 import types
@@ -30,6 +29,7 @@ from agents.residual import ResidualConfig
 from agents.rollout import BENCH_X0_STD
 from masenv import scenarios
 from masenv.clients.learner_view import LearnerOptions
+from train.common.overrides import parse_value, split_assignment
 
 __all__ = [
     "KINDS",
@@ -39,6 +39,7 @@ __all__ = [
     "SACConfig",
     "TrainConfig",
     "apply_overrides",
+    "config_from_args",
     "config_from_dict",
     "config_to_dict",
     "parse_override",
@@ -577,20 +578,12 @@ def _hint_accepts(hint: Any, value: Any) -> Any:
 def parse_override(text: str) -> tuple[str, Any]:
     """``"ppo.learning_rate=1e-4"`` -> ``("ppo.learning_rate", 1e-4)``.
 
-    The value is a Python literal (numbers, ``True``/``true``, ``None``/``null``,
-    tuples/lists, dicts) or, failing that, a plain string.
+    The value grammar is every command's (:func:`train.common.overrides.parse_value`):
+    JSON literals (``true``, ``false``, ``null``, numbers, arrays, objects), tuples,
+    else the text itself.
     """
-    if "=" not in text:
-        raise ValueError(f"--set: expected KEY=VALUE, got {text!r}")
-    key, raw = text.split("=", 1)
-    raw = raw.strip()
-    lowered = {"true": "True", "false": "False", "null": "None", "none": "None"}
-    raw = lowered.get(raw.lower(), raw)
-    try:
-        value: Any = ast.literal_eval(raw)
-    except (ValueError, SyntaxError):
-        value = raw
-    return key.strip(), value
+    key, raw = split_assignment(text)
+    return key, parse_value(raw, key)
 
 
 def _replace_path(obj: Any, path: Sequence[str], value: Any, full: str) -> Any:
@@ -667,6 +660,28 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         default=[],
         metavar="KEY=VALUE",
         help="override any config field by dotted path, e.g. ppo.learning_rate=1e-4 "
-        "or residual.beta=0.5 (repeatable)",
+        "or env.actuator_inverse=true (repeatable; values: JSON literals, tuples, "
+        "else the text)",
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def config_from_args(args: argparse.Namespace) -> TrainConfig:
+    """The :class:`TrainConfig` of parsed ``masenv train`` arguments."""
+    pairs: list[tuple[str, Any]] = [("kind", args.kind)]
+    flags = {
+        "scenario": args.scenario,
+        "timesteps": args.timesteps,
+        "seed": args.seed,
+        "n_envs": args.n_envs,
+        "out": args.out,
+        "horizon": args.horizon,
+    }
+    pairs += [(k, v) for k, v in flags.items() if v is not None]
+    if args.no_progress:
+        pairs.append(("progress_bar", False))
+    pairs += [parse_override(s) for s in args.set]
+    try:
+        return apply_overrides(TrainConfig(), pairs)
+    except TypeError as exc:
+        raise ValueError(str(exc)) from None

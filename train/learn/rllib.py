@@ -96,11 +96,10 @@ from agents.rllib_policy import (
 from masenv.clients.learner_view import LearnerOptions
 from masenv.simulator.config import AGENT_KINDS, Scenario
 from masenv.simulator.core import BatchedCore
-from train.learn.config import TrainConfig, config_to_dict
+from train.learn.config import TrainConfig, config_from_args, config_to_dict
 from train.learn.rllib_config import RllibSettings, settings_from_args
 from train.learn.sb3 import (
     TrainResult,
-    config_from_args,
     evaluate_policy,
     provenance,
     summary_lines,

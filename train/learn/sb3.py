@@ -64,9 +64,8 @@ from train.learn.config import (
     SACConfig,
     TrainConfig,
     add_arguments,
-    apply_overrides,
+    config_from_args,
     config_to_dict,
-    parse_override,
 )
 from train.learn.rllib_config import engine_of
 from train.learn.selection import is_better, write_eval_csv
@@ -569,27 +568,6 @@ def _selected_timesteps(root: Path) -> int | None:
 
 
 # ---------------------------------------------------------------------- CLI
-def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    """The :class:`TrainConfig` of parsed ``masenv train`` arguments."""
-    pairs: list[tuple[str, Any]] = [("kind", args.kind)]
-    flags = {
-        "scenario": args.scenario,
-        "timesteps": args.timesteps,
-        "seed": args.seed,
-        "n_envs": args.n_envs,
-        "out": args.out,
-        "horizon": args.horizon,
-    }
-    pairs += [(k, v) for k, v in flags.items() if v is not None]
-    if args.no_progress:
-        pairs.append(("progress_bar", False))
-    pairs += [parse_override(s) for s in args.set]
-    try:
-        return apply_overrides(TrainConfig(), pairs)
-    except TypeError as exc:
-        raise ValueError(str(exc)) from None
-
-
 def cli(args: argparse.Namespace) -> int:
     """Entry point of ``masenv train`` (prints a short summary)."""
     if args.kind == "curve":

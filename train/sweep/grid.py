@@ -12,7 +12,6 @@ value of it).
 
 from __future__ import annotations
 
-import ast
 import itertools
 import math
 import re
@@ -22,17 +21,25 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from agents.rollout import BENCH_X0_STD
-from masenv.simulator.validation import OptionError, check_int
+from masenv.simulator.validation import OptionError
 from train.bench import planning
 from train.bench import settings as bench_settings
 from train.bench.settings import BenchConfig, BenchError
 from train.bench.tasks import BenchTask
+from train.common.overrides import (
+    MAX_AXIS_VALUES,
+    RANGE_DIGITS,
+    controller_field,
+    format_value,
+    parse_values,
+    split_assignment,
+)
 from train.sweep.store import code_fingerprint
 
 __all__ = [
+    "MAX_AXIS_VALUES",
+    "RANGE_DIGITS",
     "Axis",
     "GridPoint",
     "SweepConfig",
@@ -48,159 +55,11 @@ __all__ = [
 SWEEP_FORMAT = 1
 #: Most grid points of one sweep.
 MAX_POINTS = 10_000
-#: Most values of one ``--set`` axis.
-MAX_AXIS_VALUES = 1_000
-#: Significant digits kept of ``linspace`` / ``geomspace`` values (drops the
-#: binary noise: ``linspace(0.01, 0.05, 5)`` gives 0.03, not 0.030000000000000002).
-RANGE_DIGITS = 12
 #: Longest label part of a point directory name.
 MAX_LABEL = 80
 
 
-# ------------------------------------------------------------------ values / axes
-_RANGE = re.compile(r"(linspace|geomspace|range)\s*\((.*)\)", re.DOTALL)
-
-
-def _split_top_level(text: str, where: str) -> list[str]:
-    """Split at commas outside brackets and quotes."""
-    parts: list[str] = []
-    depth, quote, start = 0, "", 0
-    for k, ch in enumerate(text):
-        if quote:
-            if ch == quote:
-                quote = ""
-        elif ch in "'\"":
-            quote = ch
-        elif ch in "([{":
-            depth += 1
-        elif ch in ")]}":
-            depth -= 1
-            if depth < 0:
-                raise BenchError(f"{where}: unbalanced {ch!r} in {text!r}", "--set")
-        elif ch == "," and depth == 0:
-            parts.append(text[start:k])
-            start = k + 1
-    if depth or quote:
-        raise BenchError(f"{where}: unbalanced brackets or quotes in {text!r}", "--set")
-    parts.append(text[start:])
-    return parts
-
-
-def _literal(text: str) -> Any:
-    """A Python literal, else the text itself (as ``masenv bench --set`` reads it)."""
-    try:
-        return ast.literal_eval(text)
-    except (ValueError, SyntaxError, MemoryError, RecursionError):
-        return text
-
-
-def _range_args(kind: str, text: str, where: str) -> tuple[Any, ...]:
-    try:
-        args = ast.literal_eval(f"({text},)") if text.strip() else ()
-    except (ValueError, SyntaxError, MemoryError, RecursionError):
-        args = None
-    if not isinstance(args, tuple) or not all(
-        isinstance(a, (int, float)) and not isinstance(a, bool) for a in args
-    ):
-        raise BenchError(
-            f"{where}: {kind}(...) takes numbers only, got {kind}({text})", "--set"
-        )
-    return args
-
-
-def _count(value: Any, where: str) -> int:
-    try:
-        return int(
-            check_int(value, f"{where}: the number of values", 1, MAX_AXIS_VALUES)
-        )
-    except (TypeError, ValueError) as exc:
-        raise BenchError(str(exc), "--set") from None
-
-
-def _expand(kind: str, text: str, where: str) -> list[Any]:
-    """The values of ``linspace(lo, hi, n)``, ``geomspace(lo, hi, n)`` or
-    ``range([start,] stop[, step])``."""
-    args = _range_args(kind, text, where)
-    if kind == "range":
-        if not 1 <= len(args) <= 3 or not all(isinstance(a, int) for a in args):
-            raise BenchError(
-                f"{where}: range takes 1 to 3 integers, got range({text})", "--set"
-            )
-        if len(args) == 3 and args[2] == 0:
-            raise BenchError(f"{where}: range step must not be 0", "--set")
-        values = range(*args)
-        if not 1 <= len(values) <= MAX_AXIS_VALUES:
-            raise BenchError(
-                f"{where}: range({text}) has {len(values)} values; need 1.."
-                f"{MAX_AXIS_VALUES}",
-                "--set",
-            )
-        return list(values)
-    if len(args) != 3:
-        raise BenchError(
-            f"{where}: {kind} takes (lo, hi, n), got {kind}({text})", "--set"
-        )
-    lo, hi, n = args
-    if not (math.isfinite(lo) and math.isfinite(hi)):
-        raise BenchError(f"{where}: {kind} bounds must be finite", "--set")
-    num = _count(n, where)
-    if kind == "geomspace" and (lo == 0 or hi == 0 or (lo > 0) != (hi > 0)):
-        raise BenchError(
-            f"{where}: geomspace bounds must be non-zero and of one sign, got "
-            f"{lo!r}, {hi!r}",
-            "--set",
-        )
-    grid = np.linspace(lo, hi, num) if kind == "linspace" else np.geomspace(lo, hi, num)
-    return [float(f"{v:.{RANGE_DIGITS}g}") for v in grid.tolist()]
-
-
-def parse_values(text: str, where: str = "--set") -> tuple[Any, ...]:
-    """The values of one ``--set`` axis.
-
-    ``text`` is a comma list (commas inside brackets or quotes do not split) of
-
-    * Python literals: ``0.01``, ``True``, ``'measured'``, ``(8.0, 8.0, 4.0, 2.0)``
-      (a tuple-valued field takes one tuple per value); anything that is not a
-      literal is the string itself, as in ``masenv bench --set``;
-    * ``linspace(lo, hi, n)`` / ``geomspace(lo, hi, n)``: n evenly / geometrically
-      spaced floats from lo to hi inclusive (rounded to :data:`RANGE_DIGITS`
-      significant digits);
-    * ``range([start,] stop[, step])``: Python's integer range (stop excluded).
-
-    Raises
-    ------
-    BenchError
-        For an empty list or value, unbalanced brackets, a bad range, more than
-        :data:`MAX_AXIS_VALUES` values or a value listed twice (option ``--set``).
-    """
-    values: list[Any] = []
-    for piece in _split_top_level(text, where):
-        item = piece.strip()
-        if not item:
-            raise BenchError(f"{where}: empty value in {text!r}", "--set")
-        match = _RANGE.fullmatch(item)
-        if match:
-            values.extend(_expand(match.group(1), match.group(2), where))
-        else:
-            values.append(_literal(item))
-        if len(values) > MAX_AXIS_VALUES:
-            raise BenchError(f"{where}: more than {MAX_AXIS_VALUES} values", "--set")
-    keys = [_value_key(v) for v in values]
-    if len(set(keys)) != len(keys):
-        dup = next(v for v, k in zip(values, keys, strict=True) if keys.count(k) > 1)
-        raise BenchError(f"{where}: value {dup!r} listed twice", "--set")
-    return tuple(values)
-
-
-def _value_key(value: Any) -> tuple[str, Any]:
-    """Equal keys for values that configure a controller alike (1 and 1.0)."""
-    if isinstance(value, bool):
-        return ("bool", value)
-    if isinstance(value, (int, float)):
-        return ("number", float(value))
-    return (type(value).__name__, repr(value))
-
-
+# ------------------------------------------------------------------------- axes
 @dataclass(frozen=True, slots=True)
 class Axis:
     """One grid axis: the values of one controller parameter.
@@ -229,12 +88,8 @@ def parse_axes(items: Sequence[str]) -> tuple[Axis, ...]:
     """``--set NAME.FIELD=VALUES`` options as axes (:func:`parse_values`)."""
     axes: list[Axis] = []
     for item in items:
-        key, sep, text = item.partition("=")
-        name, dot, fld = key.strip().rpartition(".")
-        if not sep or not dot or not name or not fld:
-            raise BenchError(
-                f"--set: expected NAME.FIELD=VALUES, got {item!r}", "--set"
-            )
+        key, text = split_assignment(item, "NAME.FIELD=VALUES")
+        name, fld = controller_field(key, item, "NAME.FIELD=VALUES")
         if any(a.controller == name and a.field == fld for a in axes):
             raise BenchError(f"--set: {name}.{fld} given twice", "--set")
         axes.append(Axis(name, fld, parse_values(text, f"--set {name}.{fld}")))
@@ -343,7 +198,8 @@ class SweepConfig:
         parts += [f"--policy {shlex.quote(p)}" for p in self.policies.values()]
         for ctrl, opts in options.items():
             for fld, value in opts.items():
-                parts.append("--set " + shlex.quote(f"{ctrl}.{fld}={value!r}"))
+                text = f"{ctrl}.{fld}={format_value(value)}"
+                parts.append("--set " + shlex.quote(text))
         return " ".join(parts)
 
 
