@@ -360,7 +360,7 @@ def _add_train(sub: SubParsers) -> None:
 
 
 def _run_train(args: argparse.Namespace) -> int:
-    from train.learn.sb3 import cli
+    from train.learn.command import cli
 
     return cli(args)
 

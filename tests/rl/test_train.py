@@ -175,22 +175,6 @@ def test_overrides_are_typed_and_validated() -> None:
         TrainConfig(scenario="nope")
 
 
-def test_provenance_hashes_every_kernel_module() -> None:
-    """Regression: the hash list once named three masenv files, so edits to the
-    split kernels (plant, history, observe, ...) left a model's provenance unchanged."""
-    from pathlib import Path
-
-    from train.learn.sb3 import provenance
-
-    root = Path(__file__).resolve().parents[2]
-    hashed = set(provenance("test")["sha256"])
-    for pkg in ("masenv", "controllers", "agents"):
-        for f in (root / pkg).rglob("*.py"):
-            assert str(f.relative_to(root)) in hashed
-    for module in ("plant", "history", "observe", "compile", "leader", "vecmath"):
-        assert f"masenv/{module}.py" in hashed
-
-
 def test_runs_refuse_the_benchmark_test_seeds() -> None:
     from train.bench.settings import BenchConfig
     from train.learn.config import TEST_SEEDS

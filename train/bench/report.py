@@ -192,14 +192,17 @@ def write(
     out: str | Path,
     *,
     figures: bool = True,
+    provenance: Mapping[str, Any] | None = None,
 ) -> Path:
     """Write every artefact of a run into ``out`` atomically; return ``out``.
 
     ``results.json`` (with the run id), ``results.md``, ``results.csv``, the
-    figures if ``figures`` (and matplotlib is installed) and the manifest are
-    written into a staging directory that replaces ``out`` only when complete.
+    figures if ``figures`` (and matplotlib is installed) and the manifest (with
+    ``provenance``, default :func:`train.common.provenance.provenance` taken now)
+    are written into a staging directory that replaces ``out`` only when complete.
     """
-    with RunDirectory(out, "bench", command=doc.get("command", "")) as run_dir:
+    command = doc.get("command", "")
+    with RunDirectory(out, "bench", command=command, provenance=provenance) as run_dir:
         doc = {**doc, "run_id": run_dir.run_id}
         stage = run_dir.path
         (stage / "results.json").write_text(json.dumps(doc, indent=1))

@@ -3,8 +3,9 @@
 A command that writes several artefacts (``masenv bench``: results.json/.md/.csv and
 figures; ``masenv simulate``: trajectory.npz/.csv/.png) writes them into a staging
 directory next to the target (``.<name>.partial-<run id>``), adds a manifest
-(:data:`MANIFEST`: run id, command, every file with its size and SHA-256), and only
-then moves the staging directory into place. An interrupted run (SIGINT while the
+(:data:`MANIFEST`: run id, command, every file with its size and SHA-256, and the
+:func:`train.common.provenance.provenance` record), and only then moves the staging
+directory into place. An interrupted run (SIGINT while the
 figures are drawn, a crash, a full disk) removes its staging directory and leaves
 the previous results untouched: new ``results.*`` never sit next to old figures.
 
@@ -30,10 +31,12 @@ import signal
 import threading
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Iterator, Mapping
 from pathlib import Path
 from types import TracebackType
 from typing import Any
+
+from train.common.provenance import provenance as provenance_record
 
 __all__ = [
     "MANIFEST",
@@ -162,6 +165,9 @@ class RunDirectory:
         Default :func:`new_run_id`.
     option : str, optional
         Option name used in error messages.
+    provenance : mapping, optional
+        The provenance record stored in the manifest (default: taken when the
+        manifest is written; a caller writing many directories passes one).
 
     Examples
     --------
@@ -181,8 +187,10 @@ class RunDirectory:
         command: str = "",
         run_id: str | None = None,
         option: str = "--out",
+        provenance: Mapping[str, Any] | None = None,
     ) -> None:
         self.target = check_target(target, option)
+        self.provenance = provenance
         self.kind = kind
         self.command = command
         self.run_id = new_run_id() if run_id is None else run_id
@@ -217,6 +225,11 @@ class RunDirectory:
             "command": self.command,
             "created": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
             "files": files,
+            "provenance": dict(
+                provenance_record(self.command or None)
+                if self.provenance is None
+                else self.provenance
+            ),
         }
 
     def commit(self) -> Path:

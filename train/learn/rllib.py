@@ -96,12 +96,12 @@ from agents.rllib_policy import (
 from masenv.clients.learner_view import LearnerOptions
 from masenv.simulator.config import AGENT_KINDS, Scenario
 from masenv.simulator.core import BatchedCore
+from train.common.provenance import provenance
 from train.learn.config import TrainConfig, config_from_args, config_to_dict
 from train.learn.rllib_config import RllibSettings, settings_from_args
 from train.learn.sb3 import (
     TrainResult,
     evaluate_policy,
-    provenance,
     summary_lines,
     training_scenario,
 )
@@ -569,13 +569,7 @@ def main(
     algo_config = build_algo_config(cfg, rl, scn)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    doc = config_to_dict(cfg)
-    doc["engine"] = "rllib"
-    doc["rllib"] = dataclasses.asdict(rl)
-    doc["rllib"]["copies_per_env"] = copies
-    doc["rllib"]["module_of_kind"] = mapping
-    doc["rllib"]["train_batch_agent_steps"] = algo_config.train_batch_size_per_learner
-    (out / "config.json").write_text(json.dumps(doc, indent=1) + "\n")
+    _write_config(out, cfg, rl, copies, mapping, algo_config)
     started = init_ray(rl.address)
     try:
         algo = algo_config.build_algo()
@@ -665,6 +659,57 @@ def main(
         algo.stop()
         if started:
             ray.shutdown()
+    policy_dir = _select_policy(out, cfg, best, final, info)
+    shutil.rmtree(out / ".eval", ignore_errors=True)
+    write_eval_csv(out / "eval.csv", history, agents)
+    wall = time.perf_counter() - start
+    _write_records(
+        out,
+        policy_dir,
+        cfg,
+        command,
+        {"timesteps": steps, "wall_s": wall, "learn_s": learn_s},
+        best,
+        final,
+    )
+    return TrainResult(
+        out=out,
+        policy_path=policy_dir,
+        timesteps=steps,
+        wall_s=wall,
+        learn_s=learn_s,
+        history=history,
+        best=best,
+        final=final,
+    )
+
+
+def _write_config(
+    out: Path,
+    cfg: TrainConfig,
+    rl: RllibSettings,
+    copies: int,
+    mapping: dict[str, str],
+    algo_config: Any,
+) -> None:
+    """``config.json``: the resolved config with the engine's settings."""
+    doc = config_to_dict(cfg)
+    doc["engine"] = "rllib"
+    doc["rllib"] = dataclasses.asdict(rl)
+    doc["rllib"]["copies_per_env"] = copies
+    doc["rllib"]["module_of_kind"] = mapping
+    doc["rllib"]["train_batch_agent_steps"] = algo_config.train_batch_size_per_learner
+    (out / "config.json").write_text(json.dumps(doc, indent=1) + "\n")
+
+
+def _select_policy(
+    out: Path,
+    cfg: TrainConfig,
+    best: dict[str, Any] | None,
+    final: dict[str, Any],
+    info: dict[str, Any],
+) -> Path:
+    """Copy the selected checkpoint (``cfg.select``) to ``out/policy``; return it."""
     use_best = cfg.select in ("best", "best-tv")
     chosen = out / ("best" if use_best else "last")
     policy_dir = out / "policy"
@@ -681,9 +726,20 @@ def main(
         validation=selected,
     )
     write_metadata(policy_dir, meta)
-    shutil.rmtree(out / ".eval", ignore_errors=True)
-    write_eval_csv(out / "eval.csv", history, agents)
-    wall = time.perf_counter() - start
+    return policy_dir
+
+
+def _write_records(
+    out: Path,
+    policy_dir: Path,
+    cfg: TrainConfig,
+    command: str | None,
+    run: dict[str, Any],
+    best: dict[str, Any] | None,
+    final: dict[str, Any],
+) -> None:
+    """``result.json`` and ``provenance.json`` (``run``: timesteps, wall_s, learn_s)."""
+    steps, learn_s = run["timesteps"], run["learn_s"]
     commit = provenance(command)
     summary = {
         "kind": cfg.kind,
@@ -691,7 +747,7 @@ def main(
         "scenario": cfg.scenario,
         "seed": cfg.seed,
         "timesteps": steps,
-        "wall_s": wall,
+        "wall_s": run["wall_s"],
         "learn_s": learn_s,
         "fps_e2e": steps / learn_s if learn_s > 0 else None,
         "best": best,
@@ -701,7 +757,7 @@ def main(
     (out / "result.json").write_text(json.dumps(summary, indent=1) + "\n")
     commit.update(
         seed=cfg.seed,
-        wall_s=wall,
+        wall_s=run["wall_s"],
         learn_s=learn_s,
         timesteps=steps,
         python_hash_seed=os.environ.get("PYTHONHASHSEED"),
@@ -710,16 +766,6 @@ def main(
     text = json.dumps(commit, indent=1) + "\n"
     (out / "provenance.json").write_text(text)
     (policy_dir / "provenance.json").write_text(text)
-    return TrainResult(
-        out=out,
-        policy_path=policy_dir,
-        timesteps=steps,
-        wall_s=wall,
-        learn_s=learn_s,
-        history=history,
-        best=best,
-        final=final,
-    )
 
 
 class _ProgressLog:

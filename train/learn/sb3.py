@@ -19,17 +19,11 @@ error, not only reward.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import datetime
-import hashlib
 import json
 import math
-import os
 import platform
 import shutil
-import subprocess
-import sys
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -59,22 +53,20 @@ from masenv import scenarios
 from masenv.simulator import metrics
 from masenv.simulator.config import Scenario
 from train.bench.scoring import evaluate
+from train.common.provenance import provenance
 from train.learn.config import (
     PPOConfig,
     SACConfig,
     TrainConfig,
     add_arguments,
-    config_from_args,
     config_to_dict,
 )
-from train.learn.rllib_config import engine_of
 from train.learn.selection import is_better, write_eval_csv
 
 __all__ = [
     "ControlEvalCallback",
     "TrainResult",
     "add_arguments",
-    "cli",
     "evaluate_policy",
     "main",
     "plot_learning_curves",
@@ -251,10 +243,6 @@ class ControlEvalCallback(BaseCallback):
                 self._next_ckpt += cfg.checkpoint_freq
 
 
-def _git_commit() -> str | None:
-    return _git("rev-parse", "HEAD") or None
-
-
 def _train_config_json(cfg: TrainConfig) -> dict[str, Any]:
     data = config_to_dict(cfg)
     scn = training_scenario(cfg)
@@ -264,78 +252,11 @@ def _train_config_json(cfg: TrainConfig) -> dict[str, Any]:
     return data
 
 
-def _git(*args: str) -> str | None:
-    try:
-        res = subprocess.run(
-            ["git", *args],
-            capture_output=True,
-            text=True,
-            check=True,
-            cwd=Path(__file__).resolve().parent,
-        )
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return res.stdout.strip()
-
-
-#: Packages whose sources are hashed into a model's provenance.
-PROVENANCE_PACKAGES = ("masenv", "controllers", "agents")
-
-
-def provenance(command: str | None = None) -> dict[str, Any]:
-    """Where a model comes from: command, commit, dirty files, code hashes.
-
-    The base controller may change without a commit while it is tuned, so the
-    SHA-256 of every source file a model depends on (the simulator, the
-    controllers, the agents) is recorded too: the kernels are split over many
-    modules, so a hand-kept list would miss one.
-    """
-    root = Path(__file__).resolve().parent.parent
-    files = sorted(f for pkg in PROVENANCE_PACKAGES for f in (root / pkg).rglob("*.py"))
-    status = _git("--no-optional-locks", "status", "--porcelain")
-    return {
-        "command": command,
-        "git_commit": _git_commit(),
-        "git_dirty": None if status is None else status.splitlines(),
-        "sha256": {
-            str(f.relative_to(root)): hashlib.sha256(f.read_bytes()).hexdigest()
-            for f in files
-            if f.exists()
-        },
-        "utc": datetime.datetime.now(datetime.timezone.utc).isoformat(
-            timespec="seconds"
-        ),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}",
-    }
-
-
-def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
-    """Train one policy as configured; write every artefact into ``cfg.out``.
-
-    Parameters
-    ----------
-    cfg : TrainConfig
-        Run configuration (resolved here).
-    command : str, optional
-        The command line that started the run (recorded in ``provenance.json``).
-
-    Returns
-    -------
-    TrainResult
-        Paths, wall times and the validation history.
-    """
-    start = time.perf_counter()
-    # provenance of the code the run imports, taken before training: a checkout
-    # that moves during a long run (a merge) must not be recorded as its source
-    prov = provenance(command)
-    cfg = cfg.resolved()
-    torch.set_num_threads(cfg.torch_threads)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=1) + "\n")
-    scn = training_scenario(cfg)
-    agents = [f"follower_{j}" for j in range(scn.size)]
+def _build_model(
+    cfg: TrainConfig, scn: Scenario
+) -> tuple[VecEnv, PolicyInput, BaseAlgorithm]:
+    """The vectorised env (normalised if configured), the policy input and the
+    SB3 model of a resolved ``cfg``."""
     residual: ResidualConfig | None = cfg.residual if cfg.kind == "residual" else None
     venv: VecEnv
     venv, policy_input = make_vec_env(
@@ -370,6 +291,36 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
             seed=seed,
             actor_dim=policy_input.size,
         )
+    return venv, policy_input, model
+
+
+def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
+    """Train one policy as configured; write every artefact into ``cfg.out``.
+
+    Parameters
+    ----------
+    cfg : TrainConfig
+        Run configuration (resolved here).
+    command : str, optional
+        The command line that started the run (recorded in ``provenance.json``).
+
+    Returns
+    -------
+    TrainResult
+        Paths, wall times and the validation history.
+    """
+    start = time.perf_counter()
+    # provenance of the code the run imports, taken before training: a checkout
+    # that moves during a long run (a merge) must not be recorded as its source
+    prov = provenance(command)
+    cfg = cfg.resolved()
+    torch.set_num_threads(cfg.torch_threads)
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=1) + "\n")
+    scn = training_scenario(cfg)
+    agents = [f"follower_{j}" for j in range(scn.size)]
+    venv, policy_input, model = _build_model(cfg, scn)
     formats = ["csv"] + (["tensorboard"] if cfg.tensorboard else [])
     model.set_logger(configure(str(out / "logs"), formats))
     callback = ControlEvalCallback(cfg, out, agents, policy_input)
@@ -568,35 +519,6 @@ def _selected_timesteps(root: Path) -> int | None:
 
 
 # ---------------------------------------------------------------------- CLI
-def cli(args: argparse.Namespace) -> int:
-    """Entry point of ``masenv train`` (prints a short summary)."""
-    if args.kind == "curve":
-        runs = [r for r in args.runs.split(",") if r]
-        if not runs:
-            raise ValueError("curve: pass --runs DIR[,DIR...]")
-        labels = [s for s in args.labels.split(",") if s] or None
-        if labels is not None and len(labels) != len(runs):
-            raise ValueError("curve: --labels needs one label per run")
-        out = plot_learning_curves(runs, args.out or "learning_curve.png", labels)
-        print(f"wrote {out}")
-        return 0
-    if engine_of(args) == "rllib":  # the RLlib engine (ray extra)
-        from train.learn.rllib import cli as rllib_cli
-
-        return rllib_cli(args)
-    cfg = config_from_args(args)
-    if args.out is None and not any(s.startswith("out=") for s in args.set):
-        cfg = dataclasses.replace(cfg, out=f"runs/{cfg.scenario}-{cfg.kind}")
-    res = main(cfg, command="masenv " + " ".join(sys.argv[1:]) if sys.argv else None)
-    print(
-        f"masenv train {cfg.kind} on {cfg.scenario}: {res.timesteps} timesteps in "
-        f"{res.learn_s:.1f} s learn / {res.wall_s:.1f} s total "
-        f"({res.timesteps / max(res.learn_s, 1e-9):.0f} fps end-to-end)"
-    )
-    print("\n".join(summary_lines(res)))
-    return 0
-
-
 def summary_lines(res: TrainResult) -> list[str]:
     """The validation line (start, best, final mean RMS) and the policy path."""
     lines = []

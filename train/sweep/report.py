@@ -21,6 +21,7 @@ from train.bench import merge as bench_merge
 from train.bench import report as bench_report
 from train.bench.tasks import TaskResult
 from train.common.outputs import RunDirectory
+from train.common.provenance import provenance
 from train.sweep.grid import SWEEP_FORMAT, SweepPlan, grid_dict
 from train.sweep.store import code_fingerprint
 
@@ -144,7 +145,10 @@ def write_report(
     one atomically.
     """
     docs = []
-    with RunDirectory(out / RESULTS_DIR, "sweep", command=plan.cfg.command) as run_dir:
+    prov = provenance(plan.cfg.command)  # once for every point's manifest
+    with RunDirectory(
+        out / RESULTS_DIR, "sweep", command=plan.cfg.command, provenance=prov
+    ) as run_dir:
         stage = run_dir.path
         for point, bench_cfg, ids in zip(
             plan.points, plan.configs, plan.point_tasks, strict=True
@@ -157,6 +161,7 @@ def write_report(
                 bench_merge.figure_traces(rows),
                 stage / point.dirname,
                 figures=figures,
+                provenance=prov,
             )
         rows_ = summary_rows(plan, docs)
         index = {

@@ -31,6 +31,7 @@ import numpy as np
 from agents.rollout import Rollout
 from train.bench.tasks import TaskResult
 from train.common.outputs import write_file_atomic
+from train.common.provenance import REPO_ROOT, source_files
 
 __all__ = [
     "MARKER",
@@ -74,14 +75,10 @@ def code_fingerprint() -> str:
     """
     import numba
 
-    root = Path(__file__).resolve().parents[2]
     h = hashlib.sha256()
-    for source in RESULT_SOURCES:
-        path = root / source
-        files = [path] if path.is_file() else sorted(path.rglob("*.py"))
-        for f in files:
-            h.update(str(f.relative_to(root)).encode() + b"\0")
-            h.update(f.read_bytes() + b"\0")
+    for f in source_files(RESULT_SOURCES):
+        h.update(str(f.relative_to(REPO_ROOT)).encode() + b"\0")
+        h.update(f.read_bytes() + b"\0")
     versions = (np.__version__, numba.__version__, platform.python_version())
     h.update(("|".join((*versions, platform.machine()))).encode())
     return h.hexdigest()[:16]
