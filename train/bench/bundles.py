@@ -112,6 +112,11 @@ def load_policy(path: str | Path, option: str = "--policy") -> tuple[Any, str]:
 
 
 def learned_bundle(cfg: BenchConfig, kind: str, base: Scenario) -> tuple[str, str]:
+    """The bundle directory and digest of learned row ``kind`` of ``cfg``.
+
+    A ``--policy`` bundle of that row, else the shipped one of a registered
+    scenario; a :class:`BenchError` if there is none or it holds another row.
+    """
     if kind in cfg.policies:
         path = Path(cfg.policies[kind])
     elif isinstance(cfg.scenario, str) and cfg.scenario in scenarios.names():

@@ -113,7 +113,7 @@ def claims(per: dict[str, dict[str, np.ndarray]]) -> dict[str, float]:
     * ``phase_lag_reduction_vs_pid``: 1 - |lag(atcbaic)|/|lag(pid)| (paper: 20 %);
     * ``rms_ratio_dsc_vs_atcbaic``: RMS(dsc)/RMS(atcbaic) at equal filter constant;
     * ``rms_improvement_<learned>_vs_atcbaic``: 1 - mean RMS / mean RMS(atcbaic)
-      (issue 4 target for the residual: >= 30 % on backlash-mismatch), and
+      (the residual's target: >= 30 % on backlash-mismatch), and
       ``tv_ratio_<learned>_vs_atcbaic``: mean TV(u) / mean TV(u) of atcbaic.
     """
 

@@ -1,8 +1,7 @@
-"""Throughput benchmark of issue 2, section 6 (``masenv speed``).
+"""Throughput benchmark (``masenv speed``).
 
 All cases run on the same scenario (``default``: N = 5, 2 ms RK4, 10 plant steps per
-env step, state delays and backlash on) in one process, with the hygiene of
-``performance-notes.md`` sections 8-10:
+env step, state delays and backlash on) in one process, measured like this:
 
 * actions are presampled (``Box.sample()`` costs ~40 us per call on the dev box and
   would dominate), in one batched draw per case;
@@ -18,7 +17,8 @@ env step, state delays and backlash on) in one process, with the hygiene of
   inside the timed loop, for our envs and for mpe2 (``max_cycles`` = the same
   2000), as a training loop would.
 
-Default cases (``CASES``; :func:`register_case` adds more, e.g. closed-loop
+Default cases (:data:`~train.speed.registry.CASES`;
+:func:`~train.speed.registry.register_case` adds more, e.g. closed-loop
 controller cases or PPO, which then appear in the table and JSON):
 
 1. ``parallel_env``: the PettingZoo ``ParallelEnv`` API, one env, dict actions.
@@ -30,27 +30,31 @@ out,
    ``prange``), so this runs on one thread.
 4. ``floor``: a no-physics ``ParallelEnv`` with the same agents, spaces, action
    validation and output dicts: the cost of the Python API layer alone.
-5. ``batched_threads``: case 3 with :data:`BATCHED_THREADS` numba threads.
+5. ``batched_threads``: case 3 with :data:`~train.speed.loops.BATCHED_THREADS`
+   numba threads.
 6. ``vmas`` / ``vmas_threads``: VMAS ``simple_spread`` with N = 5 agents, B envs
    on CPU, continuous actions, ``torch.no_grad()``, presampled actions, torch on 1
-   and on :data:`BATCHED_THREADS` threads (skipped with "not installed" if vmas,
-   from the ``peers`` extra, is absent). The ratio rows (3)/(VMAS) and
-   (3b)/(VMAS, 2 threads) are the per-round ratios of the batched cases to these.
+   and on :data:`~train.speed.loops.BATCHED_THREADS` threads (skipped with "not
+   installed" if vmas, from the ``peers`` extra, is absent). The ratio rows
+   (3)/(VMAS) and (3b)/(VMAS, 2 threads) are the per-round ratios of the batched
+   cases to these.
 
 For cases that simulate our plant the table also gives ns per agent-substep:
 wall time per env step / (N agents x substeps plant steps).
 
-Non-default PPO cases (issue 4; ``--cases`` with the keys of :data:`PPO_CASES`):
+Non-default PPO cases (``--cases`` with the keys of
+:data:`train.speed.ppo_cases.PPO_CASES`):
 PPO end-to-end timesteps/s (timesteps / wall time of ``learn``, whole rollouts
 per repeat) with ATCBAIC inside every env step
 (:class:`agents.residual.ResidualCore`, 8 copies), next to the same PPO on
-:class:`NullStepper` (same observation/action sizes and sub-envs, no work), with
-SB3's default hyper-parameters and with ``masenv train``'s (n_steps=256,
-batch_size=512); target: the first ratio >= 0.85.
+:class:`~train.speed.ppo_cases.NullStepper` (same observation/action sizes and
+sub-envs, no work), with SB3's default hyper-parameters and with ``masenv
+train``'s (n_steps=256, batch_size=512); target: the first ratio >= 0.85.
 
-Memory (:func:`measure_memory`): the ParallelEnv is stepped for L and for 10 L
-steps; the tracemalloc peak of both runs and the resident set size (RSS) growth
-over the 9 L extra steps show whether memory grows with episode length.
+Memory (:func:`~train.speed.harness.measure_memory`): the ParallelEnv is stepped
+for L and for 10 L steps; the tracemalloc peak of both runs and the resident set
+size (RSS) growth over the 9 L extra steps show whether memory grows with episode
+length.
 
 The functions here return plain data (JSON-serialisable dicts);
 :func:`train.speed.markdown.format_markdown` renders the tables the CLI prints.

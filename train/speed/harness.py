@@ -56,6 +56,7 @@ def calibration_ms(loops: int = CALIBRATION_LOOPS) -> float:
 
 
 def timed(runner: Runner, n: int) -> float:
+    """Wall time (s) of ``runner.run(n)`` after its untimed ``prepare()``."""
     runner.prepare()
     gc.collect()
     t0 = time.perf_counter()
@@ -81,6 +82,7 @@ def calibrate_steps(runner: Runner, seconds: float) -> tuple[int, float]:
 
 
 def stats(rates: list[float]) -> dict[str, float]:
+    """Median, min, max and spread ``(max - min) / median`` of per-round rates."""
     med = statistics.median(rates)
     return {
         "median": med,

@@ -439,7 +439,7 @@ register_target(
         value=_median_of("batched"),
     )
 )
-#: Issue 7: the batched core at least twice VMAS's rate, one thread each.
+#: Target: the batched core at least twice VMAS's rate, one thread each.
 VMAS_RATIO_TARGET = 2.0
 register_target(
     Target(

@@ -24,7 +24,7 @@ from train.speed.registry import (
 
 __all__ = ["PPO_CASES", "PPO_COPIES", "PPO_TRAIN_KWARGS", "NullStepper"]
 
-#: Simulated copies of the PPO cases (issue 4: n_envs=8; SB3 sees 8 x N sub-envs).
+#: Simulated copies of the PPO cases (n_envs=8, as trained; SB3 sees 8 x N sub-envs).
 PPO_COPIES = 8
 #: PPO settings of the ``ppo_*_train`` cases: ``masenv train``'s defaults
 #: (train.learn.config.PPOConfig), where the env share of the cost is largest.
