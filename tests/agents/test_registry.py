@@ -100,10 +100,10 @@ def fake_learner(monkeypatch: pytest.MonkeyPatch) -> dict[str, Any]:
 
 # ------------------------------------------------------------------ the shipped
 def test_bench_rows_are_every_kind_then_its_variants() -> None:
-    from train.bench import benchmark
+    from train.bench import bundles
 
     rows = registry.bench_rows()
-    assert tuple(benchmark.LEARNED) == rows
+    assert tuple(bundles.LEARNED) == rows
     for learner in registry.LEARNERS.values():
         k = rows.index(learner.kind)
         assert rows[k + 1 : k + 1 + len(learner.variants)] == learner.variants
@@ -176,17 +176,17 @@ def test_without_the_line_train_refuses_the_kind() -> None:
 
 
 def test_a_registered_kind_is_loaded_and_benched(fake_learner, tmp_path) -> None:
-    from train.bench import benchmark
+    from train.bench import bundles, execute, planning, settings
 
     low = _fake_bundle(tmp_path / "low", 0.0)
     high = _fake_bundle(tmp_path / "high", 0.5)
     assert isinstance(load_policy(low), FakePolicy)
-    assert FAKE_KIND in benchmark.LEARNED
+    assert FAKE_KIND in bundles.LEARNED
     with pytest.raises(ValueError, match=r"kind 'fake' has no 'sb3' bundles"):
         load_policy(_fake_bundle(tmp_path / "sb3", 0.0, engine="sb3"))
     rms = []
     for bundle in (low, high):
-        cfg = benchmark.BenchConfig(
+        cfg = settings.BenchConfig(
             controllers=(FAKE_KIND,),
             policies={FAKE_KIND: str(bundle)},
             seeds=(0,),
@@ -195,9 +195,9 @@ def test_a_registered_kind_is_loaded_and_benched(fake_learner, tmp_path) -> None
             progress=False,
             out=str(tmp_path / "out"),
         )
-        (task,) = benchmark.plan(cfg)
+        (task,) = planning.plan(cfg)
         assert (task.controller, task.policy) == (FAKE_KIND, str(bundle.resolve()))
-        res = benchmark.run_task(task)
+        res = execute.run_task(task)
         assert res.controller == FAKE_KIND
         rms.append(res.metrics["rms"])
     pol = fake_learner["loaded"][-1]

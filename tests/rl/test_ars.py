@@ -11,7 +11,9 @@ import pytest
 from agents.learned_rollout import rollout_learned
 from agents.linear_policy import LinearPolicy, linear_actions
 from agents.policies import load_policy
-from train.bench import benchmark
+from train.bench import cli as bench_cli
+from train.bench import pipeline
+from train.bench import settings as bench_settings
 from train.learn.ars import DIVERGED_COST, ArsConfig, episode_cost, train
 
 #: A small task: 6 s episodes, 4 directions, 1 seed each (8 envs per batch).
@@ -95,8 +97,8 @@ def test_episode_cost_and_divergence() -> None:
 
 def test_bench_loads_and_runs_the_ars_row(small_run, tmp_path) -> None:
     path = small_run.policy.save(tmp_path / "ars")
-    assert benchmark.policy_args([str(path)]) == {"ars": str(path)}
-    cfg = benchmark.BenchConfig(
+    assert bench_cli.policy_args([str(path)]) == {"ars": str(path)}
+    cfg = bench_settings.BenchConfig(
         scenario="default",
         controllers=("ars",),
         policies={"ars": str(path)},
@@ -105,7 +107,7 @@ def test_bench_loads_and_runs_the_ars_row(small_run, tmp_path) -> None:
         progress=False,
         figures=False,
     )
-    doc, rolls = benchmark.run(cfg)
+    doc, rolls = pipeline.run(cfg)
     assert set(doc["controllers"]) == {"ars"}
     assert rolls["ars"].y.shape == (1, 1001, 5)
     # the bench's rollout is the policy's own learned rollout

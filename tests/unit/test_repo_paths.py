@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from train.bench import benchmark
+from train.bench import bundles, golden
 from train.learn import sb3
 from train.sweep import store
 
@@ -20,9 +20,9 @@ ROOT = Path(__file__).resolve().parents[2]
 
 
 def test_bench_paths_exist() -> None:
-    assert benchmark.GOLDEN_PATH.is_file()
-    assert benchmark.MODELS_DIR.is_dir()
-    assert benchmark.MODELS_DIR.parent == ROOT
+    assert golden.GOLDEN_PATH.is_file()
+    assert bundles.MODELS_DIR.is_dir()
+    assert bundles.MODELS_DIR.parent == ROOT
 
 
 def test_fingerprint_covers_the_result_sources(

@@ -26,14 +26,7 @@ MAX_FUNCTION_LINES = 150
 LONG_BECAUSE = "Long because"
 #: Known breaches of the upper floors, waiting for their split: path or
 #: ``path::function``.
-PENDING = frozenset(
-    {
-        "agents/residual.py",
-        "train/bench/benchmark.py",
-        "train/speed/command.py",
-        "train/learn/rllib.py::main",
-    }
-)
+PENDING: frozenset[str] = frozenset()
 
 
 def sources(root: Path) -> Iterator[Path]:

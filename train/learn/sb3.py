@@ -13,7 +13,7 @@
 The evaluation callback runs the current deterministic policy on held-out
 validation seeds with :func:`agents.learned_rollout.rollout_learned` (plant-rate
 samples, common random numbers) and scores it with the benchmark's metrics
-(:func:`train.bench.benchmark.evaluate`, second half of the horizon): mean RMS tracking
+(:func:`train.bench.scoring.evaluate`, second half of the horizon): mean RMS tracking
 error, not only reward. What the run does depends on the kind's registry entry
 (:mod:`agents.registry`): its family (a residual trains on
 :class:`agents.residual.ResidualCore`), its ``algorithm`` (PPO or SAC) and

@@ -10,14 +10,8 @@ other: ``masenv train`` picks one in :mod:`train.learn.command`.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import datetime
-import hashlib
 import math
-import os
-import platform
-import subprocess
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,11 +24,11 @@ from agents.learned_rollout import rollout_learned
 from masenv import scenarios
 from masenv.simulator import metrics
 from masenv.simulator.config import Scenario
-from train.bench.benchmark import evaluate
-from train.learn.config import TrainConfig, parse_override, replace_dotted
+from train.bench.scoring import evaluate
+from train.common.provenance import provenance
+from train.learn.config import TrainConfig, config_from_args
 
 __all__ = [
-    "PROVENANCE_PACKAGES",
     "TrainResult",
     "config_from_args",
     "evaluate_policy",
@@ -85,7 +79,7 @@ def evaluate_policy(
         ``diverged`` (count); RMS in output units; per-agent values are means
         over seeds of the second-half metrics (nan for diverged seeds).
     """
-    from train.bench.benchmark import bench_scenario
+    from train.bench.scoring import bench_scenario
 
     ro = rollout_learned(policy, scenario, seeds, horizon, x0_std)
     scn = bench_scenario(scenario, horizon, x0_std)
@@ -100,77 +94,6 @@ def evaluate_policy(
         "u_tv": [] if tv is None else [float(v) for v in tv],
         "diverged": int(ro.diverged.sum()),
     }
-
-
-def _git_commit() -> str | None:
-    return _git("rev-parse", "HEAD") or None
-
-
-def _git(*args: str) -> str | None:
-    try:
-        res = subprocess.run(
-            ["git", *args],
-            capture_output=True,
-            text=True,
-            check=True,
-            cwd=Path(__file__).resolve().parent,
-        )
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return res.stdout.strip()
-
-
-#: Packages whose sources are hashed into a model's provenance.
-PROVENANCE_PACKAGES = ("masenv", "controllers", "agents")
-
-
-def provenance(command: str | None = None) -> dict[str, Any]:
-    """Where a model comes from: command, commit, dirty files, code hashes.
-
-    The base controller may change without a commit while it is tuned, so the
-    SHA-256 of every source file a model depends on (the simulator, the
-    controllers, the agents) is recorded too: the kernels are split over many
-    modules, so a hand-kept list would miss one.
-    """
-    root = Path(__file__).resolve().parents[2]  # the repository: train/learn/..
-    files = sorted(f for pkg in PROVENANCE_PACKAGES for f in (root / pkg).rglob("*.py"))
-    status = _git("--no-optional-locks", "status", "--porcelain")
-    return {
-        "command": command,
-        "git_commit": _git_commit(),
-        "git_dirty": None if status is None else status.splitlines(),
-        "sha256": {
-            str(f.relative_to(root)): hashlib.sha256(f.read_bytes()).hexdigest()
-            for f in files
-            if f.exists()
-        },
-        "utc": datetime.datetime.now(datetime.timezone.utc).isoformat(
-            timespec="seconds"
-        ),
-        "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
-        f"Python {platform.python_version()}",
-    }
-
-
-def config_from_args(args: argparse.Namespace) -> TrainConfig:
-    """The :class:`TrainConfig` of parsed ``masenv train`` arguments."""
-    pairs: list[tuple[str, Any]] = [("kind", args.kind)]
-    flags = {
-        "scenario": args.scenario,
-        "timesteps": args.timesteps,
-        "seed": args.seed,
-        "n_envs": args.n_envs,
-        "out": args.out,
-        "horizon": args.horizon,
-    }
-    pairs += [(k, v) for k, v in flags.items() if v is not None]
-    if args.no_progress:
-        pairs.append(("progress_bar", False))
-    pairs += [parse_override(s) for s in args.set]
-    try:
-        return replace_dotted(TrainConfig(), pairs)
-    except TypeError as exc:
-        raise ValueError(str(exc)) from None
 
 
 def summary_lines(res: TrainResult) -> list[str]:
