@@ -40,6 +40,7 @@ def run_task(task: BenchTask) -> TaskResult:
                 "planning (digest mismatch)"
             )
         import torch
+
         from agents.learned_rollout import rollout_learned
 
         torch.set_num_threads(1)

@@ -73,6 +73,7 @@ from masenv.clients.learner_view import FEATURES, LearnerOptions
 from masenv.simulator.config import AGENT_KINDS, Scenario
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.leader import reference
+from train.common.overrides import parse_value, split_assignment
 
 __all__ = [
     "DEFAULT_FEATURES",
@@ -510,20 +511,17 @@ def _bar(total: int, enabled: bool) -> Callable[[str | None], None]:
 
 # --------------------------------------------------------------------------- CLI
 def _parse_sets(items: Sequence[str]) -> dict[str, Any]:
-    """``--set key=value`` pairs (JSON values; plain strings otherwise)."""
+    """``--set key=value`` pairs in the one ``--set`` grammar of every command."""
     known = {f.name for f in dataclasses.fields(ArsConfig)}
     out: dict[str, Any] = {}
     for item in items:
-        key, sep, text = item.partition("=")
-        if not sep or key not in known:
+        key, text = split_assignment(item)
+        if key not in known:
             raise ValueError(
                 f"--set {item!r}: KEY=VALUE with KEY in {sorted(known)} "
                 "(masenv train ars)"
             )
-        try:
-            value = json.loads(text)
-        except json.JSONDecodeError:
-            value = text
+        value = parse_value(text, key)
         out[key] = tuple(value) if isinstance(value, list) else value
     return out
 

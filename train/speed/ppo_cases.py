@@ -178,9 +178,9 @@ def _scratch_builder(zero_cost: bool) -> Callable[[BenchSettings], Runner]:
 
     def build(settings: BenchSettings) -> Runner:
         try:
-            from agents.sb3_build import make_vec_env
             from stable_baselines3.common.vec_env import VecNormalize
 
+            from agents.sb3_build import make_vec_env
             from masenv.clients.sb3_vec_env import Sb3VecEnv
             from train.learn.config import LEARNER_PRESET
         except ImportError as exc:  # the rl extra
