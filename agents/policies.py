@@ -1,8 +1,10 @@
 """One loader for every learned policy: ``load_policy(path)``.
 
 A bundle's ``policy.json`` says which engine trained it: ``"engine": "rllib"``
-(:class:`agents.rllib_policy.RllibPolicy`, needs the ``ray`` extra) or no engine
-field / ``"sb3"`` (:class:`agents.ppo.LearnedPolicy`, the ``rl`` extra). Both act
+(:class:`agents.rllib_policy.RllibPolicy`, needs the ``ray`` extra),
+``"torch"`` (:class:`agents.torch_policy.TorchPolicy`, the batched trainer's
+actor) or no engine field / ``"sb3"`` (:class:`agents.ppo.LearnedPolicy`, the
+``rl`` extra). All act
 through the same :class:`Policy` interface, which is all
 :func:`agents.ppo.rollout_learned` (and so ``masenv bench``) uses. The engines'
 modules are imported only when a bundle of theirs is loaded.
@@ -30,7 +32,11 @@ __all__ = [
 ]
 
 #: Engines a bundle may name, and the module that loads each.
-ENGINES: dict[str, str] = {"sb3": "agents.ppo", "rllib": "agents.rllib_policy"}
+ENGINES: dict[str, str] = {
+    "sb3": "agents.ppo",
+    "rllib": "agents.rllib_policy",
+    "torch": "agents.torch_policy",
+}
 #: Metadata file of every bundle.
 BUNDLE_META = "policy.json"
 
@@ -125,6 +131,10 @@ def load_policy(path: str | Path) -> Policy:
         from agents.rllib_policy import RllibPolicy
 
         return RllibPolicy.load(path)
+    if engine == "torch":
+        from agents.torch_policy import TorchPolicy
+
+        return TorchPolicy.load(path)
     from agents.ppo import LearnedPolicy
 
     return LearnedPolicy.load(path)

@@ -46,7 +46,10 @@ per repeat) with ATCBAIC inside every env step
 (:class:`agents.residual.ResidualCore`, 8 copies), next to the same PPO on
 :class:`NullStepper` (same observation/action sizes and sub-envs, no work), with
 SB3's default hyper-parameters and with ``masenv train``'s (n_steps=256,
-batch_size=512); target: the first ratio >= 0.85.
+batch_size=512); target: the first ratio >= 0.85. The batched trainer
+(:mod:`train.learn.batched_ppo`: 256 copies per call, 64x64 actor and critic, 2
+torch threads) in agent-steps/s next to the same trainer on :class:`NullStepper`;
+targets: >= 100k agent-steps/s and a ratio >= 0.85.
 
 Memory (:func:`measure_memory`): the ParallelEnv is stepped for L and for 10 L
 steps; the tracemalloc peak of both runs and the resident set size (RSS) growth
@@ -863,7 +866,76 @@ for _key, _zero, _label in (
         Case(key=_key, label=_label, build=_scratch_builder(_zero), default=False)
     )
 
-#: Cases ``masenv speed --ppo`` runs (SB3 defaults; the train-settings pairs too).
+#: Batched trainer of the ``ppo_batched*`` cases: copies per call, steps per
+#: rollout, torch threads (the 2 cores of the dev box), the 64x64 actor.
+BATCHED_PPO_KWARGS: dict[str, Any] = {
+    "num_envs": 256,
+    "n_steps": 32,
+    "threads": 2,
+    "hidden": (64, 64),
+    "critic_hidden": (64, 64),
+}
+
+
+class _BatchedPPOLoop:
+    """Iterations (one rollout of every copy, then its PPO epochs) of the batched
+    trainer; units = agent-steps per iteration."""
+
+    def __init__(self, zero_cost: bool, kwargs: dict[str, Any], seed: int) -> None:
+        from train.learn.batched_ppo import BatchedPPO, BatchedPPOConfig
+
+        cfg = BatchedPPOConfig(seed=seed, **kwargs)
+        self.trainer = BatchedPPO(cfg, NullStepper if zero_cost else None)
+        self.units_per_step = cfg.n_steps * cfg.num_envs * self.trainer.n_agents
+        self.sim_dt = 0.0
+
+    def prepare(self) -> None:
+        pass
+
+    def run(self, n: int) -> None:
+        for _ in range(n):
+            self.trainer.iterate()
+
+
+def _batched_builder(
+    zero_cost: bool, kwargs: dict[str, Any]
+) -> Callable[[BenchSettings], Runner]:
+    """The batched PPO trainer (:mod:`train.learn.batched_ppo`) on the learner view
+    of the default scenario, or on a zero-cost stepper of the same sizes."""
+
+    def build(settings: BenchSettings) -> Runner:
+        try:
+            import torch  # noqa: F401
+        except ImportError as exc:  # the rl extra
+            raise CaseUnavailable(f"needs the rl extra ({exc})") from exc
+        return _BatchedPPOLoop(zero_cost, dict(kwargs), settings.seed)
+
+    return build
+
+
+for _key, _zero, _label in (
+    (
+        "ppo_batched",
+        False,
+        "(P7) batched PPO e2e (learner view, 256 copies, 64x64), agent-steps/s",
+    ),
+    (
+        "ppo_zero_cost_batched",
+        True,
+        "(P8) batched PPO e2e, zero-cost env of (P7)'s sizes, agent-steps/s",
+    ),
+):
+    register_case(
+        Case(
+            key=_key,
+            label=_label,
+            build=_batched_builder(_zero, BATCHED_PPO_KWARGS),
+            default=False,
+        )
+    )
+
+#: Cases ``masenv speed --ppo`` runs (SB3 defaults; the train-settings pairs too;
+#: the batched trainer and its zero-cost ceiling).
 PPO_CASES = (
     "ppo_residual",
     "ppo_zero_cost",
@@ -871,6 +943,8 @@ PPO_CASES = (
     "ppo_zero_cost_train",
     "ppo_scratch_train",
     "ppo_zero_cost_scratch_train",
+    "ppo_batched",
+    "ppo_zero_cost_batched",
 )
 
 
@@ -904,6 +978,27 @@ register_target(
         threshold=0.85,
         unit="ratio",
         value=_ppo_ratio("ppo_scratch_train", "ppo_zero_cost_scratch_train"),
+    )
+)
+
+#: The batched trainer's end-to-end rate target (agent-steps/s, 64x64 actor).
+BATCHED_PPO_RATE_TARGET = 100_000.0
+register_target(
+    Target(
+        key="ppo_batched_rate",
+        label="(P7) batched PPO e2e agent-steps/s",
+        threshold=BATCHED_PPO_RATE_TARGET,
+        unit="agent-steps/s",
+        value=_median_of("ppo_batched"),
+    )
+)
+register_target(
+    Target(
+        key="ppo_batched_vs_zero_cost",
+        label="(P7)/(P8) batched PPO e2e, env in the loop vs zero-cost env",
+        threshold=0.85,
+        unit="ratio",
+        value=_ppo_ratio("ppo_batched", "ppo_zero_cost_batched"),
     )
 )
 

@@ -1,0 +1,230 @@
+"""Batched PPO: the advantage recursion, the loss, the trainer's bookkeeping, learning."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from agents.policies import load_policy
+from agents.torch_policy import ACTOR_FILE, TorchPolicy
+from train.learn import batched_ppo as bp
+from train.speed import command as speed
+
+#: A small trainer: 8 copies, 8 steps per rollout, episodes of 0.1 s (5 steps).
+TINY = {
+    "scenario": "nominal",
+    "num_envs": 8,
+    "n_steps": 8,
+    "episode_seconds": 0.1,
+    "total_steps": 1,
+    "hidden": (16,),
+    "critic_hidden": (16,),
+}
+
+
+def _naive_gae(rew, val, nxt, done, term, gamma, lam):
+    """Per-stream recursion written from the definition (the reference)."""
+    t_len, m = rew.shape
+    adv = np.zeros((t_len, m))
+    for j in range(m):
+        last = 0.0
+        for t in reversed(range(t_len)):
+            boot = 0.0 if term[t, j] else gamma * nxt[t, j]
+            delta = rew[t, j] + boot - val[t, j]
+            last = delta + (0.0 if done[t, j] else gamma * lam * last)
+            adv[t, j] = last
+    return adv
+
+
+def _random_batch(seed: int, t_len: int = 12, m: int = 7):
+    rng = np.random.default_rng(seed)
+    rew, val, nxt = (rng.normal(size=(t_len, m)) for _ in range(3))
+    done = rng.random((t_len, m)) < 0.2
+    term = done & (rng.random((t_len, m)) < 0.5)
+    return rew, val, nxt, done, term
+
+
+def test_gae_matches_the_definition_and_torchrl() -> None:
+    rew, val, nxt, done, term = _random_batch(3)
+    t = [torch.as_tensor(a) for a in (rew, val, nxt)]
+    adv, target = bp.gae(*t, torch.as_tensor(done), torch.as_tensor(term), 0.97, 0.9)
+    ref = _naive_gae(rew, val, nxt, done, term, 0.97, 0.9)
+    np.testing.assert_allclose(adv.numpy(), ref, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(target.numpy(), ref + val, rtol=1e-12)
+    functional = pytest.importorskip("torchrl.objectives.value.functional")
+
+    def tr(a: np.ndarray) -> torch.Tensor:  # torchrl: (..., T, 1)
+        return torch.as_tensor(a.T[..., None])
+
+    adv_t, _ = functional.generalized_advantage_estimate(
+        0.97, 0.9, tr(val), tr(nxt), tr(rew), tr(done), tr(term)
+    )
+    np.testing.assert_allclose(adv_t[..., 0].numpy().T, ref, rtol=1e-10, atol=1e-10)
+
+
+def test_gae_bootstraps_time_limits_but_not_terminations() -> None:
+    rew = torch.tensor([[1.0, 1.0]])
+    val = torch.zeros(1, 2)
+    nxt = torch.full((1, 2), 10.0)
+    done = torch.tensor([[True, True]])
+    term = torch.tensor([[False, True]])
+    adv, _ = bp.gae(rew, val, nxt, done, term, 0.5, 0.9)
+    assert adv.tolist() == [[1.0 + 0.5 * 10.0, 1.0]]
+
+
+def test_ppo_loss_is_the_clipped_surrogate() -> None:
+    old = torch.zeros(3)
+    logp = torch.log(torch.tensor([1.5, 0.5, 1.1]))  # ratios 1.5, 0.5, 1.1
+    adv = torch.tensor([2.0, -1.0, 1.0])
+    loss = bp.ppo_loss(logp, old, adv, torch.ones(3), 0.2)
+    # min(1.5*2, 1.2*2) = 2.4; min(0.5*-1, 0.8*-1) = -0.8; min(1.1, 1.1) = 1.1
+    assert math.isclose(float(loss), -(2.4 - 0.8 + 1.1) / 3, rel_tol=1e-6)
+    masked = bp.ppo_loss(logp, old, adv, torch.tensor([0.0, 1.0, 0.0]), 0.2)
+    assert math.isclose(float(masked), 0.8, rel_tol=1e-6)
+
+
+def test_running_stats_equal_the_moments_of_all_batches() -> None:
+    rng = np.random.default_rng(0)
+    parts = [rng.normal(2.0, 3.0, size=(n, 4)) for n in (5, 17, 1, 40)]
+    stats = bp.RunningStats(4)
+    for part in parts:
+        stats.update(part)
+    whole = np.concatenate(parts)
+    np.testing.assert_allclose(stats.mean, whole.mean(axis=0), rtol=1e-12)
+    np.testing.assert_allclose(stats.var, whole.var(axis=0), rtol=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("critic", "global"),
+        ("num_envs", 0),
+        ("gamma", 1.5),
+        ("reward", "quadratic"),
+        ("input_norm", "batch"),
+        ("hidden", (64, 0)),
+        ("eval_seeds", (3, 100)),
+        ("seed_offset", 0),
+        ("episode_seconds", -1.0),
+        ("learn_std", 1),
+        ("scenario", "nope"),
+    ],
+)
+def test_config_rejects_bad_fields_by_name(field: str, value: object) -> None:
+    name = "seed_offset" if field == "seed_offset" else field
+    with pytest.raises(ValueError, match=f"BatchedPPOConfig.{name}"):
+        bp.BatchedPPOConfig(**{field: value})
+
+
+def test_episodes_end_at_the_limit_and_bootstrap_there() -> None:
+    trainer = bp.BatchedPPO(bp.BatchedPPOConfig(**TINY))
+    batch = trainer.collect()
+    steps = trainer.episode_steps
+    assert steps == 5
+    ends = batch["done"].numpy()
+    # every copy ends after steps 5 (index 4) of its first episode, nowhere else
+    assert ends[steps - 1].all() and ends.sum() == ends.shape[1]
+    assert not batch["term"].any()
+    # the value after the last step of an episode is the bootstrap of its true
+    # last observation, not of the reset one
+    boot = batch["next_value"][steps - 1]
+    fresh = batch["value"][steps]
+    assert not torch.allclose(boot, fresh)
+
+
+def test_staggered_episodes_end_at_spread_steps() -> None:
+    cfg = bp.BatchedPPOConfig(**{**TINY, "num_envs": 32, "stagger": True})
+    trainer = bp.BatchedPPO(cfg)
+    batch = trainer.collect()
+    first_end = batch["done"].numpy()[:, :: trainer.n_agents].argmax(axis=0)
+    assert len(set(first_end.tolist())) > 1
+
+
+def test_central_critic_reads_the_state_and_the_actor_does_not() -> None:
+    cfg = bp.BatchedPPOConfig(**{**TINY, "critic": "central"})
+    trainer = bp.BatchedPPO(cfg)
+    p = trainer.policy_input.size
+    assert trainer.critic_dim == p + trainer.state_layout.size
+    first = trainer.actor.body[0]
+    assert first.in_features == p
+    batch = trainer.collect()
+    # the state part differs between agents' copies only by copy, not by agent
+    state = batch["cin"][:, :, p:].reshape(cfg.n_steps, cfg.num_envs, 5, -1)
+    assert torch.equal(state[:, :, 0], state[:, :, 4])
+    assert trainer.policy().kind == "mappo"
+
+
+def test_same_seed_same_training() -> None:
+    def run() -> list[np.ndarray]:
+        trainer = bp.BatchedPPO(bp.BatchedPPOConfig(**TINY))
+        trainer.iterate()
+        trainer.iterate()
+        return [w for pair in trainer.policy().layers for w in pair]
+
+    a, b = run(), run()
+    assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
+
+
+def test_bundle_round_trip_acts_like_the_torch_actor(tmp_path) -> None:
+    trainer = bp.BatchedPPO(bp.BatchedPPOConfig(**TINY))
+    trainer.iterate()
+    pol = trainer.policy({"note": "tiny"})
+    obs = trainer.binding.build(trainer.stepper.reset([7] * 8))
+    with torch.no_grad():
+        mean = trainer.actor(torch.from_numpy(obs.reshape(-1, obs.shape[-1])))
+    want = np.clip(mean.numpy().astype(np.float64), -1, 1).reshape(8, 5, -1)
+    np.testing.assert_allclose(pol.act(obs), want, atol=1e-5)
+    pol.save(tmp_path / "b")
+    back = load_policy(tmp_path / "b")
+    assert isinstance(back, TorchPolicy)
+    assert back.kind == "ppo" and back.period == 10 and back.info == {"note": "tiny"}
+    np.testing.assert_array_equal(back.act(obs), pol.act(obs))
+
+
+def test_bundle_load_names_what_is_wrong(tmp_path) -> None:
+    trainer = bp.BatchedPPO(bp.BatchedPPOConfig(**TINY))
+    root = trainer.policy().save(tmp_path / "b")
+    (root / ACTOR_FILE).unlink()
+    with pytest.raises(ValueError, match=ACTOR_FILE):
+        TorchPolicy.load(root)
+    trainer.policy().save(root)
+    arrays = dict(np.load(root / ACTOR_FILE))
+    arrays["w0"] = arrays["w0"][:, :-1]  # no longer the policy input's size
+    np.savez(root / ACTOR_FILE, **arrays)
+    with pytest.raises(ValueError, match=r"layers\[0\]"):
+        TorchPolicy.load(root)
+
+
+def test_batched_speed_cases_are_registered_and_run() -> None:
+    for key in ("ppo_batched", "ppo_zero_cost_batched"):
+        assert key in speed.PPO_CASES and not speed.CASES[key].default
+    assert "ppo_batched_vs_zero_cost" in speed.TARGETS
+    loop = speed._BatchedPPOLoop(True, {**TINY, "scenario": "default"}, 0)
+    assert loop.units_per_step == 8 * 8 * 5
+    loop.run(2)
+    assert loop.trainer.iterations == 2
+
+
+#: Learning check: budget, and the factor by which validation RMS must fall.
+LEARN_STEPS = 400_000
+LEARN_FACTOR = 0.5
+
+
+def test_training_lowers_validation_rms_by_a_factor() -> None:
+    cfg = bp.BatchedPPOConfig(
+        scenario="nominal",
+        num_envs=64,
+        n_steps=32,
+        total_steps=LEARN_STEPS,
+        episode_seconds=10.0,
+        eval_seconds=10.0,
+        eval_seeds=(100, 101),
+        seed=7,
+    )
+    res = bp.train(cfg)
+    first, last = res.history[0]["rms_mean"], res.history[-1]["rms_mean"]
+    assert res.history[-1]["diverged"] == 0
+    assert last <= LEARN_FACTOR * first, (first, last)
