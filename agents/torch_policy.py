@@ -20,9 +20,9 @@ thread pool, no autograd: the bench runs many small batches) and implements the
 :class:`agents.policies.Policy` interface, so :func:`agents.ppo.rollout_learned`
 and ``masenv bench`` run it like the SB3 bundles. A bundle is a directory with
 ``policy.json`` (``"engine": "torch"``) and ``actor.npz`` (weights, no pickle).
-Its ``kind`` is the bench row it fills: ``"ppo"`` (a critic of the agent's own input, IPPO) or
-``"mappo"`` (centralised critic); the critic is not part of the bundle (it is a
-training device only).
+Its ``kind`` is the bench row it fills: ``"ppo"`` (trained with a critic of the
+agent's own input, IPPO) or ``"mappo"`` (a centralised critic); the critic is not
+part of the bundle (it is a training device only).
 """
 
 from __future__ import annotations
@@ -302,7 +302,9 @@ class TorchPolicy:
 
     def mean(self, obs: np.ndarray) -> np.ndarray:
         """Unclipped mean actions (M, A) of flat policy inputs (M, P)."""
-        z = np.clip((obs - self.obs_loc) / self.obs_scale, -self.clip_obs, self.clip_obs)
+        z = np.clip(
+            (obs - self.obs_loc) / self.obs_scale, -self.clip_obs, self.clip_obs
+        )
         for w, b in self.layers[:-1]:
             z = _activation_np(self.activation, z @ w.T + b)
         w, b = self.layers[-1]
@@ -368,7 +370,9 @@ class TorchPolicy:
         """
         root, meta = read_metadata(path)
         if meta.get("engine") != ENGINE:
-            raise _fail(root, "engine", f"expected {ENGINE!r}, got {meta.get('engine')!r}")
+            raise _fail(
+                root, "engine", f"expected {ENGINE!r}, got {meta.get('engine')!r}"
+            )
         if meta.get("format") != BUNDLE_VERSION:
             raise _fail(root, "format", f"unsupported {meta.get('format')!r}")
         for key in ("kind", "scenario", "activation", "n_layers", "policy_input"):

@@ -1,4 +1,4 @@
-"""Batched PPO: the advantage recursion, the loss, the trainer's bookkeeping, learning."""
+"""Batched PPO: advantage recursion, loss, the trainer's bookkeeping, learning."""
 
 from __future__ import annotations
 
@@ -62,7 +62,8 @@ def test_gae_matches_the_definition_and_torchrl() -> None:
     adv_t, _ = functional.generalized_advantage_estimate(
         0.97, 0.9, tr(val), tr(nxt), tr(rew), tr(done), tr(term)
     )
-    np.testing.assert_allclose(adv_t[..., 0].numpy().T, ref, rtol=1e-10, atol=1e-10)
+    # torchrl casts its masks to float32: agreement to float32 precision
+    np.testing.assert_allclose(adv_t[..., 0].numpy().T, ref, rtol=1e-5, atol=1e-5)
 
 
 def test_gae_bootstraps_time_limits_but_not_terminations() -> None:
@@ -126,7 +127,8 @@ def test_episodes_end_at_the_limit_and_bootstrap_there() -> None:
     assert steps == 5
     ends = batch["done"].numpy()
     # every copy ends after steps 5 (index 4) of its first episode, nowhere else
-    assert ends[steps - 1].all() and ends.sum() == ends.shape[1]
+    assert ends[steps - 1].all()
+    assert ends.sum() == ends.shape[1]
     assert not batch["term"].any()
     # the value after the last step of an episode is the bootstrap of its true
     # last observation, not of the reset one
@@ -180,7 +182,9 @@ def test_bundle_round_trip_acts_like_the_torch_actor(tmp_path) -> None:
     pol.save(tmp_path / "b")
     back = load_policy(tmp_path / "b")
     assert isinstance(back, TorchPolicy)
-    assert back.kind == "ppo" and back.period == 10 and back.info == {"note": "tiny"}
+    assert back.kind == "ppo"
+    assert back.period == 10
+    assert back.info == {"note": "tiny"}
     np.testing.assert_array_equal(back.act(obs), pol.act(obs))
 
 
@@ -200,7 +204,8 @@ def test_bundle_load_names_what_is_wrong(tmp_path) -> None:
 
 def test_batched_speed_cases_are_registered_and_run() -> None:
     for key in ("ppo_batched", "ppo_zero_cost_batched"):
-        assert key in speed.PPO_CASES and not speed.CASES[key].default
+        assert key in speed.PPO_CASES
+        assert not speed.CASES[key].default
     assert "ppo_batched_vs_zero_cost" in speed.TARGETS
     loop = speed._BatchedPPOLoop(True, {**TINY, "scenario": "default"}, 0)
     assert loop.units_per_step == 8 * 8 * 5
@@ -208,8 +213,9 @@ def test_batched_speed_cases_are_registered_and_run() -> None:
     assert loop.trainer.iterations == 2
 
 
-#: Learning check: budget, and the factor by which validation RMS must fall.
-LEARN_STEPS = 400_000
+#: Learning check: budget (agent-steps), and the factor by which the validation
+#: RMS of the deterministic actor must fall from the untrained one's.
+LEARN_STEPS = 300_000
 LEARN_FACTOR = 0.5
 
 
@@ -219,12 +225,18 @@ def test_training_lowers_validation_rms_by_a_factor() -> None:
         num_envs=64,
         n_steps=32,
         total_steps=LEARN_STEPS,
-        episode_seconds=10.0,
+        episode_seconds=5.0,
+        learning_rate=1e-3,
+        gamma=0.97,
+        epochs=10,
+        minibatches=20,
         eval_seconds=10.0,
         eval_seeds=(100, 101),
         seed=7,
     )
     res = bp.train(cfg)
-    first, last = res.history[0]["rms_mean"], res.history[-1]["rms_mean"]
-    assert res.history[-1]["diverged"] == 0
-    assert last <= LEARN_FACTOR * first, (first, last)
+    first, last = res.history[0], res.history[-1]
+    print(f"validation RMS {first['rms_mean']:.4f} -> {last['rms_mean']:.4f} m")
+    assert last["diverged"] == 0
+    assert res.best.info["agent_steps"] >= LEARN_STEPS
+    assert last["rms_mean"] <= LEARN_FACTOR * first["rms_mean"], (first, last)

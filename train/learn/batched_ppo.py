@@ -8,7 +8,12 @@ agents each, so ``T B N`` agent-steps)::
 
 The actor (:class:`agents.torch_policy.GaussianActor`) acts for every agent of
 every copy in one call; agents are told apart by the ``kind`` one-hot of the policy
-input (parameter sharing with agent-kind conditioning). The critic is an MLP on
+input (parameter sharing with agent-kind conditioning). By default the input
+holds relative signals only (:data:`POLICY_ENTRIES`) and the view applies the
+identified actuator inverse and a local consensus-error reward
+(:data:`DEFAULT_OPTIONS`): with the absolute outputs in the input and the raw
+reward, this trainer made validation RMS *worse* (1.27 -> 5.7 m on ``nominal``
+in 430k agent-steps, at 4 epochs of 2 minibatches). The critic is an MLP on
 the agent's policy input (``critic="local"``: IPPO) or on the policy input followed
 by the copy's global state of :class:`masenv.simulator.layout.StateLayout`
 (``critic="central"``: MAPPO, the agent-specific global state of Yu et al. 2022).
@@ -98,6 +103,27 @@ __all__ = [
     "train",
 ]
 
+#: Policy-input blocks by default: relative signals only (consensus error and
+#: rates, own last command, pinning weight, leader velocity, agent kind), the
+#: blocks of the shipped ``default/ppo`` model. Absolute outputs (``y``,
+#: ``y_ref``, the neighbours' ``y``) drift with the leader over an episode, so a
+#: policy keyed on them meets inputs late in the episode it never saw early on.
+POLICY_ENTRIES: tuple[str, ...] = (
+    "u_prev",
+    "leader_weight",
+    "yd_ref",
+    "kind",
+    "xi",
+    "xi_rate",
+    "y_rate",
+    "nb_rate",
+)
+#: The learner view by default: ``masenv train``'s preset plus the identified
+#: actuator inverse and the local consensus-error reward of the shipped
+#: ``default/ppo`` model (reward scale 0.1, xi weight 1).
+DEFAULT_OPTIONS = dataclasses.replace(
+    LEARNER_PRESET, reward_scale=0.1, xi_weight=1.0, actuator_inverse=True
+)
 #: Critic inputs: the agent's policy input (IPPO) or it and the global state (MAPPO).
 CRITICS: tuple[str, ...] = ("local", "central")
 #: Bench row of each critic (the bundle's kind).
@@ -188,8 +214,12 @@ class BatchedPPOConfig:
         Validation horizon (s); RMS over its second half (the bench's window).
     eval_every : int
         Validate every this many iterations (0: only before and after training).
+    policy_entries : tuple of str or None
+        Observation blocks of the policy input; None: every block of the view
+        but ``time`` (:func:`agents.policy_input.default_entries`).
     options : LearnerOptions
-        The learner view (command scale, features, reward terms).
+        The learner view (command scale, features, reward terms, actuator
+        inverse).
     """
 
     scenario: str = "default"
@@ -197,9 +227,9 @@ class BatchedPPOConfig:
     num_envs: int = 256
     n_steps: int = 32
     total_steps: int = 20_000_000
-    epochs: int = 4
-    minibatches: int = 2
-    learning_rate: float = 3e-4
+    epochs: int = 10
+    minibatches: int = 20
+    learning_rate: float = 1e-3
     gamma: float = 0.99
     gae_lambda: float = 0.95
     clip_range: float = 0.2
@@ -227,11 +257,14 @@ class BatchedPPOConfig:
     eval_seeds: tuple[int, ...] = (100, 101, 102, 103, 104)
     eval_seconds: float = 40.0
     eval_every: int = 0
-    options: LearnerOptions = field(default_factory=lambda: LEARNER_PRESET)
+    policy_entries: tuple[str, ...] | None = POLICY_ENTRIES
+    options: LearnerOptions = field(default_factory=lambda: DEFAULT_OPTIONS)
 
     def __post_init__(self) -> None:
         if self.scenario not in scenarios.names():
-            raise _fail("scenario", f"one of {scenarios.names()}, got {self.scenario!r}")
+            raise _fail(
+                "scenario", f"one of {scenarios.names()}, got {self.scenario!r}"
+            )
         for name, allowed in (
             ("critic", CRITICS),
             ("reward", REWARDS),
@@ -302,6 +335,12 @@ class BatchedPPOConfig:
             )
         if not isinstance(self.options, LearnerOptions):
             raise _fail("options", "expected LearnerOptions")
+        names = self.policy_entries
+        if names is not None:
+            names = tuple(names)
+            if not names or not all(isinstance(e, str) for e in names):
+                raise _fail("policy_entries", f"block names, got {names!r}")
+            object.__setattr__(self, "policy_entries", names)
 
     @property
     def kind(self) -> str:
@@ -315,6 +354,8 @@ class BatchedPPOConfig:
         out["hidden"] = list(self.hidden)
         out["critic_hidden"] = list(self.critic_hidden)
         out["eval_seeds"] = list(self.eval_seeds)
+        if self.policy_entries is not None:
+            out["policy_entries"] = list(self.policy_entries)
         return out
 
 
@@ -377,8 +418,8 @@ def gae(
     advantage, target : Tensor, shape (T, M)
         ``A_t`` and ``A_t + V(s_t)``.
     """
-    keep = 1.0 - terminated.float()
-    cont = 1.0 - done.float()
+    keep = 1.0 - terminated.to(reward.dtype)
+    cont = 1.0 - done.to(reward.dtype)
     delta = reward + gamma * keep * next_value - value
     adv = torch.zeros_like(reward)
     last = torch.zeros_like(reward[0])
@@ -446,7 +487,7 @@ class BatchedPPO:
         torch.set_num_threads(cfg.threads)
         self.scenario = scn = training_scenario(cfg)
         real = learner_view(BatchedCore(scn, cfg.num_envs), cfg.options)
-        names = default_entries(cfg.kind, real)
+        names = cfg.policy_entries or default_entries(cfg.kind, real)
         source = _entries_of(real)
         self.policy_input = PolicyInput.for_source(
             names, source, scn, cfg.max_neighbours
@@ -513,7 +554,8 @@ class BatchedPPO:
             return pin
         st = self.stepper
         idx = self._k
-        t = idx * self.scenario.sim.substeps * self.scenario.sim.dt
+        sim = self.scenario.sim
+        t = np.asarray(idx * sim.substeps * sim.dt, dtype=np.float64)
         state = self.state_layout.build(
             st.x, st.w, st.u, self._y_ref[idx], self._yd_ref[idx], t, self._state_bounds
         )
@@ -556,9 +598,10 @@ class BatchedPPO:
         cfg = self.config
         t_len, m = cfg.n_steps, cfg.num_envs * self.n_agents
         p, a = self.policy_input.size, self.action_dim
+        caps = cfg.caps_temporal > 0
         buf = {
             "obs": torch.zeros(t_len, m, p),
-            "next_obs": torch.zeros(t_len, m, p) if cfg.caps_temporal > 0 else None,
+            "next_obs": torch.zeros(t_len if caps else 0, m, p),
             "cin": torch.zeros(t_len, m, self.critic_dim),
             "act": torch.zeros(t_len, m, a),
             "logp": torch.zeros(t_len, m),
@@ -600,7 +643,7 @@ class BatchedPPO:
                 next_obs = torch.from_numpy(pin.reshape(m, p))
                 next_value = self._value(cin.reshape(m, -1))
                 buf["next_value"][t] = next_value
-                if buf["next_obs"] is not None:
+                if caps:
                     buf["next_obs"][t] = next_obs
                 buf["reward"][t] = torch.from_numpy(rew.reshape(m)).float()
                 buf["done"][t] = torch.from_numpy(np.repeat(ended, n))
@@ -619,7 +662,7 @@ class BatchedPPO:
                 self._pin, self._cin, obs_t = pin, cin, next_obs
         self.env_steps += t_len * cfg.num_envs
         self.agent_steps += t_len * m
-        return {k: v for k, v in buf.items() if v is not None}
+        return buf
 
     def _scale_reward(self, rew: np.ndarray, ended: np.ndarray) -> np.ndarray:
         if not self.config.reward_norm:
@@ -636,8 +679,10 @@ class BatchedPPO:
         if self.config.input_norm == "none":
             return
         batch = self.collect()
-        self.input_stats.update(batch["obs"].reshape(-1, self.policy_input.size))
-        self.critic_stats.update(batch["cin"].reshape(-1, self.critic_dim))
+        self.input_stats.update(
+            batch["obs"].reshape(-1, self.policy_input.size).numpy()
+        )
+        self.critic_stats.update(batch["cin"].reshape(-1, self.critic_dim).numpy())
         self._refresh_critic_scales()
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
@@ -652,7 +697,7 @@ class BatchedPPO:
             cfg.gamma,
             cfg.gae_lambda,
         )
-        flat = {k: v.reshape(-1, *v.shape[2:]) for k, v in batch.items()}
+        flat = {k: v.reshape(-1, *v.shape[2:]) for k, v in batch.items() if v.numel()}
         adv_f, target_f = adv.reshape(-1), target.reshape(-1)
         total = adv_f.shape[0]
         size = max(1, total // cfg.minibatches)
@@ -666,7 +711,9 @@ class BatchedPPO:
                 logp = _gaussian_logp(flat["act"][idx], mean, self.actor.log_std)
                 a = adv_f[idx]
                 a = (a - a.mean()) / (a.std() + 1e-8)
-                pl = ppo_loss(logp, flat["logp"][idx], a, flat["weight"][idx], cfg.clip_range)
+                pl = ppo_loss(
+                    logp, flat["logp"][idx], a, flat["weight"][idx], cfg.clip_range
+                )
                 v = self._value_t(flat["cin"][idx])
                 vl = ((v - target_f[idx]) ** 2).mean()
                 ent = (self.actor.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
@@ -689,8 +736,8 @@ class BatchedPPO:
                 log["caps"] += caps.item()
                 count += 1
         if cfg.input_norm == "running":
-            self.input_stats.update(flat["obs"])
-            self.critic_stats.update(flat["cin"])
+            self.input_stats.update(flat["obs"].numpy())
+            self.critic_stats.update(flat["cin"].numpy())
             self._refresh_critic_scales()
         self.iterations += 1
         return {k: v / max(count, 1) for k, v in log.items()}
@@ -818,3 +865,45 @@ def train(
         agent_steps=trainer.agent_steps,
         wall_s=wall,
     )
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """``python -m train.learn.batched_ppo``: train, select, write ``OUT/best``."""
+    import argparse
+
+    parser = argparse.ArgumentParser(
+        prog="python -m train.learn.batched_ppo", description=main.__doc__
+    )
+    defaults = BatchedPPOConfig()
+    parser.add_argument("--scenario", default=defaults.scenario)
+    parser.add_argument("--critic", choices=CRITICS, default=defaults.critic)
+    parser.add_argument("--total-steps", type=int, default=defaults.total_steps)
+    parser.add_argument("--num-envs", type=int, default=defaults.num_envs)
+    parser.add_argument("--reward", choices=REWARDS, default=defaults.reward)
+    parser.add_argument("--stagger", action="store_true")
+    parser.add_argument("--eval-every", type=int, default=defaults.eval_every)
+    parser.add_argument("--threads", type=int, default=defaults.threads)
+    parser.add_argument("--seed", type=int, default=defaults.seed)
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args(argv)
+    try:
+        cfg = BatchedPPOConfig(
+            scenario=args.scenario,
+            critic=args.critic,
+            total_steps=args.total_steps,
+            num_envs=args.num_envs,
+            reward=args.reward,
+            stagger=args.stagger,
+            eval_every=args.eval_every,
+            threads=args.threads,
+            seed=args.seed,
+        )
+    except ValueError as exc:
+        parser.error(str(exc))
+    res = train(cfg, args.out, log=print)
+    print(f"{res.agent_steps} agent-steps in {res.wall_s:.0f} s -> {args.out}/best")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
