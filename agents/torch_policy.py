@@ -36,7 +36,6 @@ from typing import Any
 import numpy as np
 import torch
 
-from agents.policies import BUNDLE_META, read_metadata
 from agents.policy_input import (
     InputBinding,
     PolicyInput,
@@ -62,6 +61,8 @@ __all__ = [
 ENGINE = "torch"
 #: Bundle format version (bump when the layout changes).
 BUNDLE_VERSION = 1
+#: Metadata file of every bundle (as :data:`agents.policies.BUNDLE_META`).
+BUNDLE_META = "policy.json"
 #: Weights file of a bundle (``numpy.savez``; loaded with ``allow_pickle=False``).
 ACTOR_FILE = "actor.npz"
 #: Bench rows a bundle of this engine may fill.
@@ -177,6 +178,29 @@ def mlp(n_in: int, hidden: Sequence[int], activation: str) -> torch.nn.Sequentia
         layers += [torch.nn.Linear(width, h), act()]
         width = h
     return torch.nn.Sequential(*layers)
+
+
+def _read_metadata(path: str | Path) -> tuple[Path, dict[str, Any]]:
+    """The bundle directory of ``path`` and its ``policy.json`` (an object).
+
+    Read here rather than through :mod:`agents.policies`, which imports this
+    module to load a bundle: the two files would import each other.
+    """
+    import json
+
+    root = Path(path)
+    if root.is_file():
+        root = root.parent
+    meta_path = root / BUNDLE_META
+    if not meta_path.exists():
+        raise ValueError(f"{root}: not a policy bundle (no {BUNDLE_META})")
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{meta_path}: unreadable ({exc})") from None
+    if not isinstance(meta, dict):
+        raise ValueError(f"{meta_path}: expected a JSON object")
+    return root, meta
 
 
 def _fail(root: Path, name: str, problem: str) -> ValueError:
@@ -368,7 +392,7 @@ class TorchPolicy:
             file, weights that do not chain from the policy input, non-finite
             numbers.
         """
-        root, meta = read_metadata(path)
+        root, meta = _read_metadata(path)
         if meta.get("engine") != ENGINE:
             raise _fail(
                 root, "engine", f"expected {ENGINE!r}, got {meta.get('engine')!r}"
