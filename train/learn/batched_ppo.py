@@ -53,6 +53,12 @@ episode of copy b ends after a uniform random number of steps, so the batch cove
 every phase of the episode at every iteration), the transient masked from the
 policy loss (``mask_seconds``), gamma and the CAPS weight.
 
+Batch shape: learning is shown (tests) at 8 copies x 256 steps per rollout, 10
+epochs of 20 minibatches (the SB3 pipeline's shape): validation RMS 0.724 -> 0.419 m
+on ``nominal`` in 225k agent-steps. At 64 copies x 32 steps (synchronised short
+rollouts: every batch is one phase of the episode) the same budget did not learn
+(0.72 -> 0.86 m); the throughput defaults (256 x 32) are not yet shown to learn.
+
 Seeds: copy b is seeded with ``seed_offset + seed + b`` once (later episodes
 continue its stream); validation uses ``eval_seeds``; the benchmark's test seeds
 0..4 are refused for both.
