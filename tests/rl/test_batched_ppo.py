@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -15,7 +17,7 @@ from train.learn import batched_ppo as bp
 from train.speed import command as speed
 
 #: A small trainer: 8 copies, 8 steps per rollout, episodes of 0.1 s (5 steps).
-TINY = {
+TINY: dict[str, Any] = {
     "scenario": "nominal",
     "num_envs": 8,
     "n_steps": 8,
@@ -26,7 +28,9 @@ TINY = {
 }
 
 
-def _naive_gae(rew, val, nxt, done, term, gamma, lam):
+def _naive_gae(
+    rew: Any, val: Any, nxt: Any, done: Any, term: Any, gamma: float, lam: float
+) -> np.ndarray:
     """Per-stream recursion written from the definition (the reference)."""
     t_len, m = rew.shape
     adv = np.zeros((t_len, m))
@@ -40,7 +44,7 @@ def _naive_gae(rew, val, nxt, done, term, gamma, lam):
     return adv
 
 
-def _random_batch(seed: int, t_len: int = 12, m: int = 7):
+def _random_batch(seed: int, t_len: int = 12, m: int = 7) -> tuple[Any, ...]:
     rng = np.random.default_rng(seed)
     rew, val, nxt = (rng.normal(size=(t_len, m)) for _ in range(3))
     done = rng.random((t_len, m)) < 0.2
@@ -50,8 +54,8 @@ def _random_batch(seed: int, t_len: int = 12, m: int = 7):
 
 def test_gae_matches_the_definition_and_torchrl() -> None:
     rew, val, nxt, done, term = _random_batch(3)
-    t = [torch.as_tensor(a) for a in (rew, val, nxt)]
-    adv, target = bp.gae(*t, torch.as_tensor(done), torch.as_tensor(term), 0.97, 0.9)
+    r, v, n, d, e = (torch.as_tensor(a) for a in (rew, val, nxt, done, term))
+    adv, target = bp.gae(r, v, n, d, e, 0.97, 0.9)
     ref = _naive_gae(rew, val, nxt, done, term, 0.97, 0.9)
     np.testing.assert_allclose(adv.numpy(), ref, rtol=1e-12, atol=1e-12)
     np.testing.assert_allclose(target.numpy(), ref + val, rtol=1e-12)
@@ -115,10 +119,10 @@ def test_running_stats_equal_the_moments_of_all_batches() -> None:
         ("scenario", "nope"),
     ],
 )
-def test_config_rejects_bad_fields_by_name(field: str, value: object) -> None:
-    name = "seed_offset" if field == "seed_offset" else field
-    with pytest.raises(ValueError, match=f"BatchedPPOConfig.{name}"):
-        bp.BatchedPPOConfig(**{field: value})
+def test_config_rejects_bad_fields_by_name(field: str, value: Any) -> None:
+    kwargs: dict[str, Any] = {field: value}
+    with pytest.raises(ValueError, match=f"BatchedPPOConfig.{field}"):
+        bp.BatchedPPOConfig(**kwargs)
 
 
 def test_episodes_end_at_the_limit_and_bootstrap_there() -> None:
@@ -171,7 +175,7 @@ def test_same_seed_same_training() -> None:
     assert all(np.array_equal(x, y) for x, y in zip(a, b, strict=True))
 
 
-def test_bundle_round_trip_acts_like_the_torch_actor(tmp_path) -> None:
+def test_bundle_round_trip_acts_like_the_torch_actor(tmp_path: Path) -> None:
     trainer = bp.BatchedPPO(bp.BatchedPPOConfig(**TINY))
     trainer.iterate()
     pol = trainer.policy({"note": "tiny"})
@@ -190,7 +194,7 @@ def test_bundle_round_trip_acts_like_the_torch_actor(tmp_path) -> None:
     np.testing.assert_array_equal(back.act(obs), pol.act(obs))
 
 
-def test_bundle_load_names_what_is_wrong(tmp_path) -> None:
+def test_bundle_load_names_what_is_wrong(tmp_path: Path) -> None:
     trainer = bp.BatchedPPO(bp.BatchedPPOConfig(**TINY))
     root = trainer.policy().save(tmp_path / "b")
     (root / ACTOR_FILE).unlink()
