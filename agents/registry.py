@@ -61,6 +61,8 @@ SELECT_RULES: tuple[str, ...] = ("best", "best-tv", "last")
 #: Loader modules of the engines the project ships (SB3, RLlib and linear bundles).
 SB3_LOADER = "agents.sb3_policy"
 RLLIB_LOADER = "agents.rllib_policy"
+#: Loader module of the batched trainer's torch actors (train.learn.batched_ppo).
+TORCH_LOADER = "agents.torch_policy"
 #: Loader module of the numpy linear policies (ARS).
 LINEAR_LOADER = "agents.linear_policy"
 
@@ -185,7 +187,11 @@ LEARNERS: dict[str, Learner] = {
             kind="ppo",
             command="ppo",
             family="scratch",
-            loaders=(("sb3", SB3_LOADER), ("rllib", RLLIB_LOADER)),
+            loaders=(
+                ("sb3", SB3_LOADER),
+                ("rllib", RLLIB_LOADER),
+                ("torch", TORCH_LOADER),
+            ),
         ),
         # PPO residual on ATCBAIC/PID: gamma 0.995 (4 s) because the residual acts
         # through the base controller's adaptation and its neighbours over
@@ -219,7 +225,7 @@ LEARNERS: dict[str, Learner] = {
             kind="mappo",
             command="mappo",
             family="scratch",
-            loaders=(("sb3", SB3_LOADER),),
+            loaders=(("sb3", SB3_LOADER), ("torch", TORCH_LOADER)),
             central_critic=True,
         ),
         # Augmented Random Search over a linear per-kind policy (numpy only; its

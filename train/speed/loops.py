@@ -375,7 +375,7 @@ register_case(
 )
 
 
-def _median_of(key: str) -> Callable[[Mapping[str, Any]], float | None]:
+def median_of(key: str) -> Callable[[Mapping[str, Any]], float | None]:
     def value(result: Mapping[str, Any]) -> float | None:
         case = result["cases"].get(key)
         return None if case is None or case["status"] != "ok" else case["median"]
@@ -418,7 +418,7 @@ register_target(
         label="(1) ParallelEnv env-steps/s",
         threshold=25_000.0,
         unit="env-steps/s",
-        value=_median_of("parallel_env"),
+        value=median_of("parallel_env"),
     )
 )
 register_target(
@@ -436,7 +436,7 @@ register_target(
         label="(3) batched core env-steps/s",
         threshold=100_000.0,
         unit="env-steps/s",
-        value=_median_of("batched"),
+        value=median_of("batched"),
     )
 )
 #: Target: the batched core at least twice VMAS's rate, one thread each.
