@@ -76,10 +76,10 @@ from typing import Any
 
 import numpy as np
 import torch
+from agents.ppo import learner_view, rollout_learned
 
 from agents.policy_input import DEFAULT_MAX_NEIGHBOURS, PolicyInput, default_entries
 from agents.policy_input import entries_of as _entries_of
-from agents.ppo import learner_view, rollout_learned
 from agents.rollout import BENCH_X0_STD
 from agents.torch_policy import (
     ACTIVATIONS,
@@ -266,7 +266,7 @@ class BatchedPPOConfig:
     policy_entries: tuple[str, ...] | None = POLICY_ENTRIES
     options: LearnerOptions = field(default_factory=lambda: DEFAULT_OPTIONS)
 
-    def __post_init__(self) -> None:
+    def __post_init__(self) -> None:  # noqa: C901 (one check per field)
         if self.scenario not in scenarios.names():
             raise _fail(
                 "scenario", f"one of {scenarios.names()}, got {self.scenario!r}"
