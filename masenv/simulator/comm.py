@@ -7,9 +7,12 @@ a link k -> j delivers it under the scenario's model:
 
 * ``none``: at once (the broadcast ring has one slot);
 * ``uniform``: a delay drawn uniformly in [delay_min, delay_max], held ``hold``;
+  the delivered send time never moves back (a step up of the delay holds the
+  newest sample until the delayed stream catches up);
 * ``jitter``: delay_min + exponential jitter (capped), packets dropped with
   ``drop_prob``, the newest arrived packet held;
-* ``markov``: the delay follows a Markov chain over ``markov_levels``.
+* ``markov``: the delay follows a Markov chain over ``markov_levels`` (delivered
+  send times never move back, as for ``uniform``).
 
 Delayed packets are read from the broadcast ring by linear interpolation between
 plant steps. This is per-env scalar code (state arrays with the env axis first):
@@ -33,7 +36,7 @@ __all__ = ["communicate", "measure", "normal", "uniform01"]
 ED_DELAY = 0  # current link delay (s)
 ED_NEXT = 1  # tick of the next delay resample (uniform model)
 ED_STATE = 2  # Markov state index
-ED_RECV_TICK = 3  # send tick of the packet held (jitter model)
+ED_RECV_TICK = 3  # send tick of the information held (fractional for uniform/markov)
 ED_AGE = 4  # age of the delivered information (s)
 ED_SIZE = 5
 # comm models (index into config.COMM_MODELS)
@@ -146,9 +149,17 @@ def communicate(P: Params, S: State, b: int, tick: int) -> None:
             edge[b, e, ED_STATE] = ns
             edge[b, e, ED_DELAY] = mk[ns, 0]
         lag = min(edge[b, e, ED_DELAY] / P.dt, hc - 2.0)
+        # A receiver keeps the newest information it has: when the delay steps up,
+        # the older samples it would now deliver arrive after newer ones and are
+        # discarded, so the delivered send time never moves back (hold instead).
+        sent = tick - lag
+        if sent < edge[b, e, ED_RECV_TICK]:
+            sent = edge[b, e, ED_RECV_TICK]
+            lag = tick - sent
+        edge[b, e, ED_RECV_TICK] = sent
         for m in range(md + 1):
             recv[b, e, m] = _ring_read(send, b, tick, lag, k, m)
-        edge[b, e, ED_AGE] = edge[b, e, ED_DELAY]
+        edge[b, e, ED_AGE] = lag * P.dt
 
 
 @njit(cache=True, inline="always", error_model="numpy")

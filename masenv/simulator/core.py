@@ -215,6 +215,16 @@ class BatchedCore:
         return self._views["edge"][:, :, K.ED_AGE]
 
     @property
+    def link_delay(self) -> FloatArray:
+        """Current drawn delay (s) of each link (B, E) (view; uniform/markov models).
+
+        The age of what a link delivers (:attr:`link_age`) equals it except while
+        the delivered stream catches up after a step up of the delay, when the
+        newest sample is held and the age is smaller.
+        """
+        return self._views["edge"][:, :, K.ED_DELAY]
+
+    @property
     def lags(self) -> FloatArray:
         """Realised delays of every env in plant steps (B, D), per delayed state.
 
@@ -318,7 +328,10 @@ class BatchedCore:
         edge = v["edge"]
         edge[b] = 0.0
         edge[b, :, K.ED_NEXT] = self.tick
-        edge[b, :, K.ED_RECV_TICK] = self.tick
+        # the jitter model holds the packet sent at reset; the interpolating models
+        # have delivered nothing newer than the (constant) history yet
+        jitter = self.scenario.comm.model == "jitter"
+        edge[b, :, K.ED_RECV_TICK] = self.tick if jitter else -np.inf
         v["arrive"][b] = -np.inf
         v["recv"][b] = 0.0
         v["recv"][b, :, 0] = ag[K.AG_YMEAS, p.edge_i[:, 1], b]

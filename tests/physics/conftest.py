@@ -134,6 +134,7 @@ class Trace:
     u: np.ndarray  # (S, B, N)
     y_meas: np.ndarray  # (S + 1, B, N)
     link_age: np.ndarray  # (S + 1, B, E)
+    link_delay: np.ndarray  # (S + 1, B, E) drawn delay of each link
     recv: np.ndarray  # (S + 1, B, E, 1 + m) packet held by each receiver
     t: np.ndarray  # (S + 1, B)
     diverged: np.ndarray  # (S, B)
@@ -158,6 +159,7 @@ def run_core(
     obs0 = core.reset(seeds=seeds)
     xs, obs, ys, ages, ts = [core.x.copy()], [obs0], [core.y_meas.copy()], [], []
     ages.append(core.link_age.copy())
+    delays = [core.link_delay.copy()]
     recv = [core.recv.copy()]
     ts.append(core.t.copy())
     rews, ws, us, divs = [], [], [], []
@@ -170,6 +172,7 @@ def run_core(
         us.append(core.u.copy())
         ys.append(core.y_meas.copy())
         ages.append(core.link_age.copy())
+        delays.append(core.link_delay.copy())
         recv.append(core.recv.copy())
         ts.append(core.t.copy())
         divs.append(d.copy())
@@ -181,6 +184,7 @@ def run_core(
         u=np.array(us),
         y_meas=np.array(ys),
         link_age=np.array(ages),
+        link_delay=np.array(delays),
         recv=np.array(recv),
         t=np.array(ts),
         diverged=np.array(divs),

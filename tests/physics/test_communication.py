@@ -84,27 +84,78 @@ def test_model_none_delivers_the_current_measurement() -> None:
 
 
 # -------------------------------------------------------------------- uniform
-def test_model_uniform_delivers_the_interpolated_past() -> None:
-    """Age in [delay_min, delay_max], held for `hold`, value = y_k(t - age) exactly."""
-    scn = _scenario("uniform")
-    trace, core = _run(scn)
-    dt, comm = scn.sim.dt, scn.comm
-    hold = round(comm.hold / dt)
+def _check_interpolated_links(scn: Scenario, trace: Trace, core: BatchedCore) -> None:
+    """What the interpolating models (uniform, markov) deliver on every link.
+
+    The delivered send time ``step - age / dt`` never moves back: after a step up
+    of the drawn delay the receiver holds the newest sample it has (age below the
+    drawn delay, growing one tick per tick) until the delayed stream catches up;
+    otherwise the age is the drawn delay. The value is ``y_k`` interpolated at the
+    delivered send time, exactly.
+    """
+    dt = scn.sim.dt
+    steps = trace.link_age.shape[0] - 1
     layout = ObsLayout.for_scenario(scn)
+    holds = 0
     for j, s, k, e in _links(scn, core):
-        age = trace.link_age[1:, 0, e]  # index 0 is the reset (no packet yet)
-        assert np.all((age >= comm.delay_min) & (age <= comm.delay_max))
-        # piecewise constant: resampled only every `hold` plant steps
-        blocks = age.reshape(-1, hold) if len(age) % hold == 0 else None
-        assert blocks is not None
-        assert np.all(blocks == blocks[:, :1])
-        assert len(np.unique(blocks[:, 0])) > 1
+        age, delay = trace.link_age[1:, 0, e], trace.link_delay[1:, 0, e]
+        assert np.all(age <= delay + 1e-12)
+        sent = np.arange(1, steps + 1) - age / dt
+        assert np.all(np.diff(sent) >= -1e-9), "the delivered send time moved back"
+        held = age < delay - 1e-12
+        holds += int(held.sum())
+        # while held, the same sample is delivered (age grows by dt per step)
+        assert np.allclose(np.diff(sent)[held[1:]], 0.0, atol=1e-9)
         y_k = trace.y_meas[:, 0, k]
-        for step in range(1, STEPS + 1):
+        for step in range(1, steps + 1):
             want = _interp(y_k, step - trace.link_age[step, 0, e] / dt)
             assert abs(trace.recv[step, 0, e, 0] - want) <= TOL, (j, k, step)
         obs_y = trace.obs[:, 0, j, layout.neighbour(s) + 1]
         assert np.array_equal(obs_y, trace.recv[:, 0, e, 0].astype(np.float32))
+    assert holds > 0, "no step up of a delay was exercised"
+
+
+def test_model_uniform_delivers_the_interpolated_past() -> None:
+    """Drawn delay in [delay_min, delay_max], held for `hold`; y_k(t - age) exactly."""
+    scn = _scenario("uniform")
+    trace, core = _run(scn)
+    dt, comm = scn.sim.dt, scn.comm
+    hold = round(comm.hold / dt)
+    for _j, _s, _k, e in _links(scn, core):
+        delay = trace.link_delay[1:, 0, e]  # index 0 is the reset (no draw yet)
+        assert np.all((delay >= comm.delay_min) & (delay <= comm.delay_max))
+        age = trace.link_age[1:, 0, e]
+        assert np.all((age >= comm.delay_min - 1e-12) & (age <= comm.delay_max))
+        # piecewise constant: resampled only every `hold` plant steps
+        assert len(delay) % hold == 0
+        blocks = delay.reshape(-1, hold)
+        assert np.all(blocks == blocks[:, :1])
+        assert len(np.unique(blocks[:, 0])) > 1
+    _check_interpolated_links(scn, trace, core)
+
+
+def test_a_delay_step_up_never_delivers_older_information() -> None:
+    """Regression: a resampled, longer delay used to re-deliver older samples.
+
+    The delay is resampled every 10 ms, so it steps up by more than a plant step
+    many times; each time the receiver must hold what it has (the delivered send
+    time stays put, the value does not change) instead of going back in time.
+    """
+    scn = _scenario("uniform", delay_min=0.02, delay_max=0.15, hold=0.01)
+    trace, core = _run(scn, steps=400)
+    dt = scn.sim.dt
+    steps = trace.link_age.shape[0] - 1
+    ups = 0
+    for _j, _s, _k, e in _links(scn, core):
+        delay = trace.link_delay[1:, 0, e]
+        ups += int(np.sum(np.diff(delay) > dt))
+        sent = np.arange(1, steps + 1) - trace.link_age[1:, 0, e] / dt
+        assert np.all(np.diff(sent) >= -1e-9)
+        got = trace.recv[1:, 0, e, 0]
+        still = np.abs(np.diff(sent)) <= 1e-9
+        # the same send time read at later ticks: equal up to interpolation rounding
+        assert np.allclose(got[1:][still], got[:-1][still], rtol=0.0, atol=TOL)
+    assert ups > 20, ups
 
 
 # --------------------------------------------------------------------- jitter
@@ -156,26 +207,23 @@ def test_model_jitter_delivers_whole_past_packets_in_order(
 
 
 # --------------------------------------------------------------------- markov
-def test_model_markov_ages_take_only_the_configured_levels() -> None:
-    """Ages are the levels, no 0.02 <-> 0.15 jump (P = 0), stay rate 0.98, exact."""
+def test_model_markov_delays_take_only_the_configured_levels() -> None:
+    """Delays are the levels, no 0.02 <-> 0.15 jump (P = 0), stay rate 0.98, exact."""
     scn = _scenario("markov")
     steps = 1000
     trace, core = _run(scn, steps=steps)
-    dt, comm = scn.sim.dt, scn.comm
+    comm = scn.comm
     levels = np.array(comm.markov_levels)
     stays = moves = 0
-    for _j, _s, k, e in _links(scn, core):
-        age = trace.link_age[1:, 0, e]
-        match = age[:, None] == levels[None, :]
-        assert np.all(match.sum(axis=1) == 1), "age outside the configured levels"
+    for _j, _s, _k, e in _links(scn, core):
+        delay = trace.link_delay[1:, 0, e]
+        match = delay[:, None] == levels[None, :]
+        assert np.all(match.sum(axis=1) == 1), "delay outside the configured levels"
         state = match.argmax(axis=1)
         assert np.all(np.abs(np.diff(state)) <= 1)  # P[0][2] = P[2][0] = 0
         stays += int(np.sum(np.diff(state) == 0))
         moves += len(state) - 1
-        y_k = trace.y_meas[:, 0, k]
-        for step in range(1, steps + 1):
-            want = _interp(y_k, step - trace.link_age[step, 0, e] / dt)
-            assert abs(trace.recv[step, 0, e, 0] - want) <= TOL
+    _check_interpolated_links(scn, trace, core)
     # the diagonal of P is 0.98 for every level, so the stay rate is Binomial(n, 0.98)
     # with sd sqrt(0.98 * 0.02 / n) ~ 0.0018 for n ~ 6000; 5 sd = 0.009
     rate = stays / moves
