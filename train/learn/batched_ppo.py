@@ -76,8 +76,8 @@ from typing import Any
 
 import numpy as np
 import torch
-from agents.ppo import learner_view, rollout_learned
 
+from agents.learned_rollout import learner_view, rollout_learned
 from agents.policy_input import DEFAULT_MAX_NEIGHBOURS, PolicyInput, default_entries
 from agents.policy_input import entries_of as _entries_of
 from agents.rollout import BENCH_X0_STD

@@ -60,7 +60,7 @@ class ReportBlock:
 
 
 _DEFAULT_ROWS = (
-    "atcbaic,atcbaic-nocomp,atcbaic-adaptive-inverse,lk,dsc,pid,ppo,ppo-residual"
+    "atcbaic,atcbaic-nocomp,atcbaic-adaptive-inverse,lk,dsc,pid,ppo,ppo-residual,ars"
 )
 
 #: Every generated table, in the order ``masenv report`` makes them.
