@@ -17,7 +17,8 @@ deterministic action is ``clip(mu, -1, 1)``.
 
 :class:`TorchPolicy` is the same actor as plain arrays: it acts with numpy (no torch
 thread pool, no autograd: the bench runs many small batches) and implements the
-:class:`agents.policies.Policy` interface, so :func:`agents.learned_rollout.rollout_learned`
+:class:`agents.policies.Policy` interface, so
+:func:`agents.learned_rollout.rollout_learned`
 and ``masenv bench`` run it like the SB3 bundles. A bundle is a directory with
 ``policy.json`` (``"engine": "torch"``) and ``actor.npz`` (weights, no pickle).
 Its ``kind`` is the bench row it fills: ``"ppo"`` (trained with a critic of the
