@@ -222,6 +222,27 @@ def test_dry_run_lists_the_grid(
     assert not (tmp_path / "o").exists()
 
 
+@pytest.mark.usefixtures("no_simulation")
+def test_dry_run_of_too_many_tasks_is_refused(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    argv = ["sweep", "--controllers", "pid", "--engine", "local", "--dry-run"]
+    argv += [
+        "--set",
+        "pid.t_f=linspace(0.01, 0.1, 1000)",
+        "--num-seeds",
+        "1000",
+        "--chunk-size",
+        "1",
+    ]
+    assert main([*argv, "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1, err
+    assert "--seeds" in err[0]
+    assert "--chunk-size" in err[0]
+    assert not (tmp_path / "o").exists()
+
+
 @pytest.mark.parametrize(
     ("extra", "option"),
     [

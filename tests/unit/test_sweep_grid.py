@@ -16,6 +16,7 @@ from train.cli import build_parser
 from train.sweep.grid import (
     MAX_AXIS_VALUES,
     MAX_POINTS,
+    MAX_TASKS,
     Axis,
     SweepConfig,
     grid,
@@ -255,3 +256,15 @@ def test_plan_errors_name_the_option_and_point(
         plan_sweep(cfg)
     assert info.value.option == option
     assert text in str(info.value)
+
+
+def test_too_many_tasks_is_refused_before_planning() -> None:
+    """Points x controllers x seed chunks is bounded, naming --seeds/--chunk-size."""
+    seeds = tuple(range(MAX_TASKS // 2 + 1))
+    fits = SweepConfig(controllers=("pid", "atcbaic"), seeds=seeds[:-1], chunk_size=1)
+    assert len(fits.seeds) == MAX_TASKS // 2
+    with pytest.raises(BenchError) as info:
+        SweepConfig(controllers=("pid", "atcbaic"), seeds=seeds, chunk_size=1)
+    assert info.value.option == "--seeds"
+    assert "--chunk-size" in str(info.value)
+    assert f"{MAX_TASKS + 2} tasks" in str(info.value)

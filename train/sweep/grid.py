@@ -48,6 +48,9 @@ SWEEP_FORMAT = 1
 MAX_POINTS = 10_000
 #: Most values of one ``--set`` axis.
 MAX_AXIS_VALUES = 1_000
+#: Most tasks of one sweep (grid points x controllers x seed chunks), checked
+#: before the plan lists them: each task is a record held in memory while planning.
+MAX_TASKS = 200_000
 #: Significant digits kept of ``linspace`` / ``geomspace`` values (drops the
 #: binary noise: ``linspace(0.01, 0.05, 5)`` gives 0.03, not 0.030000000000000002).
 RANGE_DIGITS = 12
@@ -298,6 +301,15 @@ class SweepConfig:
         object.__setattr__(self, "seeds", probe.seeds)
         object.__setattr__(self, "horizon", probe.horizon)
         object.__setattr__(self, "chunk_size", probe.chunk_size)
+        chunks = -(-len(probe.seeds) // probe.chunk_size)
+        tasks = size * len(self.controllers) * chunks
+        if tasks > MAX_TASKS:
+            raise BenchError(
+                f"the sweep has {size} points x {len(self.controllers)} controllers x "
+                f"{chunks} seed chunks = {tasks} tasks > {MAX_TASKS}; pass fewer "
+                "--seeds or a larger --chunk-size, or split the sweep",
+                "--seeds",
+            )
         object.__setattr__(self, "x0_std", probe.x0_std)
 
     def bench_config(
