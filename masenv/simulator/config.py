@@ -64,6 +64,7 @@ import functools
 import itertools
 import json
 import math
+import re
 import types
 import typing
 from collections.abc import Mapping, Sequence
@@ -188,6 +189,14 @@ MAX_HISTORY_SLOTS = 2**16
 MAX_BUFFER_ENTRIES = 2**22
 #: Most followers in a scenario (the graph is stored as an N x N table).
 MAX_AGENTS = 1024
+#: Deepest nesting of arrays and objects in a scenario JSON text. The deepest
+#: scenario document nests 6 levels (scenario > agents > agent > actuator > list
+#: > list); the decoder recurses per level, so far deeper text is refused before
+#: it is parsed rather than exhausting the interpreter's recursion limit.
+MAX_JSON_DEPTH = 32
+_JSON_STRING = re.compile(r'"(?:[^"\\]|\\.)*"', re.DOTALL)
+_JSON_OPEN = np.frombuffer(b"[{", dtype=np.uint8)
+_JSON_CLOSE = np.frombuffer(b"]}", dtype=np.uint8)
 #: Most plant steps per env step.
 MAX_SUBSTEPS = 10_000
 #: Most message entries per action.
@@ -1246,14 +1255,39 @@ def scenario_to_json(scenario: Scenario, indent: int | None = 1) -> str:
     return json.dumps(scenario_to_dict(scenario), indent=indent)
 
 
+def json_depth(text: str) -> int:
+    """Deepest nesting of ``[`` / ``{`` in JSON text (brackets in strings skipped).
+
+    String literals are removed first, then the running count of opening minus
+    closing brackets is taken with numpy: no recursion, linear in the text, so it
+    is safe and fast on any input. It does not check that the text is valid JSON.
+
+    Examples
+    --------
+    >>> json_depth('{"a": [1, [2], "]]"]}')
+    3
+    """
+    bare = _JSON_STRING.sub("", text).encode("utf-8", "replace")
+    codes = np.frombuffer(bare, dtype=np.uint8)
+    step = np.isin(codes, _JSON_OPEN).astype(np.int64) - np.isin(codes, _JSON_CLOSE)
+    return int(np.cumsum(step).max(initial=0))
+
+
 def scenario_from_json(text: str) -> Scenario:
     """Parse :func:`scenario_to_json` output (errors as :func:`scenario_from_dict`).
 
     Raises
     ------
     ValueError
-        If ``text`` is not valid JSON (the message gives the line and column).
+        If ``text`` is not valid JSON (the message gives the line and column) or
+        nests arrays/objects deeper than :data:`MAX_JSON_DEPTH`.
     """
+    depth = json_depth(text)
+    if depth > MAX_JSON_DEPTH:
+        raise ValueError(
+            f"Scenario: JSON nested {depth} levels deep > {MAX_JSON_DEPTH} "
+            "(not a scenario)"
+        )
     try:
         data = json.loads(text)
     except json.JSONDecodeError as exc:

@@ -62,3 +62,52 @@ def test_train_accepts_a_scenario_file(tmp_path: Path, custom) -> None:
     assert got.sim.horizon == 2.0
     with pytest.raises(ValueError, match=r"TrainConfig\.scenario: unknown scenario"):
         TrainConfig(scenario=str(tmp_path / "missing.json"))
+
+
+@pytest.fixture
+def deep(tmp_path: Path) -> Path:
+    """A scenario file whose agents field nests far deeper than any scenario."""
+    path = tmp_path / "deep.json"
+    depth = 100_000
+    path.write_text('{"name": "deep", "agents": ' + "[" * depth + "]" * depth + "}")
+    return path
+
+
+def test_a_deeply_nested_file_is_a_named_value_error(deep: Path) -> None:
+    with pytest.raises(ValueError, match=r"deep\.json: .*nested 100001 levels"):
+        scenarios.resolve(deep)
+
+
+def test_nesting_is_counted_outside_strings() -> None:
+    from masenv.simulator.config import MAX_JSON_DEPTH, json_depth
+
+    assert json_depth('{"a": [1, [2], "]]\\"[[["]}') == 3
+    deep_name = '{"name": "' + "[" * (2 * MAX_JSON_DEPTH) + '"}'
+    assert json_depth(deep_name) == 1
+    assert json_depth(scenario_to_json(scenarios.get("large-20"))) <= MAX_JSON_DEPTH
+
+
+@pytest.mark.parametrize(
+    ("command", "option"),
+    [
+        (["bench", "--controllers", "pid", "--no-figures", "--scenario"], "--scenario"),
+        (["simulate", "--no-plot", "--scenario"], "--scenario"),
+        (["sweep", "--controllers", "pid", "--engine", "local", "--scenarios"], ""),
+    ],
+)
+def test_commands_refuse_a_deeply_nested_file_in_one_line(
+    tmp_path: Path,
+    deep: Path,
+    capsys: pytest.CaptureFixture[str],
+    command: list[str],
+    option: str,
+) -> None:
+    out = tmp_path / "out"
+    code = main([*command, str(deep), "--horizon", "1", "--out", str(out)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2
+    assert len(err) == 1, err
+    assert "deep.json" in err[0]
+    assert "nested" in err[0]
+    assert option in err[0]
+    assert not out.exists()
