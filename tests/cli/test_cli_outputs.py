@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import textwrap
+import threading
 from pathlib import Path
 
 import pytest
@@ -95,6 +96,98 @@ def test_sigint_during_a_run_directory_leaves_the_target_untouched(
     assert proc.returncode != 0
     assert (target / "results.json").read_text() == "old"
     assert _leftovers(tmp_path) == []
+
+
+def test_sigterm_during_a_run_directory_leaves_the_target_untouched(
+    tmp_path: Path,
+) -> None:
+    target = tmp_path / "res"
+    target.mkdir()
+    (target / outputs.MANIFEST).write_text("{}")
+    (target / "results.json").write_text("old")
+    script = textwrap.dedent(
+        f"""
+        import sys, time
+        sys.path.insert(0, {str(ROOT)!r})
+        from train.common.outputs import RunDirectory
+        with RunDirectory({str(target)!r}, "test") as run:
+            (run.path / "results.json").write_text("new")
+            print("staged", flush=True)
+            time.sleep(60)
+            run.commit()
+        """
+    )
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script], stdout=subprocess.PIPE, text=True
+    )
+    assert proc.stdout is not None
+    assert proc.stdout.readline().strip() == "staged"
+    assert len(_leftovers(tmp_path)) == 1  # the staging directory exists now
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=scaled(60))
+    assert proc.returncode == outputs.SIGTERM_STATUS
+    assert (target / "results.json").read_text() == "old"
+    assert _leftovers(tmp_path) == []
+
+
+def test_a_run_directory_restores_the_sigterm_handler(tmp_path: Path) -> None:
+    before = signal.getsignal(signal.SIGTERM)
+    with outputs.RunDirectory(tmp_path / "res", "test") as run:
+        assert signal.getsignal(signal.SIGTERM) != before
+        run.commit()
+    assert signal.getsignal(signal.SIGTERM) == before
+
+
+RACERS = 4
+ROUNDS = 60
+
+
+def test_concurrent_commits_take_turns(tmp_path: Path) -> None:
+    """Racing commits into one target: no error, one complete run, nothing left."""
+
+    target = tmp_path / "res"
+    barrier = threading.Barrier(RACERS)
+    errors: list[BaseException] = []
+    committed: list[str] = []
+
+    def racer(k: int) -> None:
+        for r in range(ROUNDS):
+            try:
+                with outputs.RunDirectory(target, "test", run_id=f"r{r}-t{k}") as run:
+                    (run.path / "who.txt").write_text(run.run_id)
+                    barrier.wait(timeout=scaled(60))
+                    run.commit()
+                    committed.append(run.run_id)
+            except BaseException as exc:
+                errors.append(exc)
+                barrier.abort()
+                return
+
+    threads = [threading.Thread(target=racer, args=(k,)) for k in range(RACERS)]
+    for th in threads:
+        th.start()
+    for th in threads:
+        th.join()
+    assert errors == []
+    assert len(committed) == RACERS * ROUNDS
+    manifest = json.loads((target / outputs.MANIFEST).read_text())
+    assert (target / "who.txt").read_text() == manifest["run_id"]
+    assert manifest["run_id"] in committed
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+
+
+def test_a_foreign_directory_appearing_during_the_run_is_not_replaced(
+    tmp_path: Path,
+) -> None:
+    target = tmp_path / "res"
+    with outputs.RunDirectory(target, "test") as run:
+        (run.path / "results.json").write_text("new")
+        target.mkdir()
+        (target / "thesis.tex").write_text("mine")
+        with pytest.raises(ValueError, match=r"--out: .*no masenv run wrote"):
+            run.commit()
+    assert [p.name for p in target.iterdir()] == ["thesis.tex"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
 
 
 def test_simulate_outputs_are_atomic(

@@ -9,7 +9,11 @@ figures are drawn, a crash, a full disk) removes its staging directory and leave
 the previous results untouched: new ``results.*`` never sit next to old figures.
 
 Replacing an existing target is two renames (old -> ``.<name>.old-<run id>``, staging
--> target) with SIGINT held back in between, then the old directory is deleted. A
+-> target) with SIGINT and SIGTERM held back and the target's lock
+(``.<name>.lock``, removed after) held, then the old directory is deleted: two
+processes committing into one target take turns, each leaving a complete run.
+SIGTERM while a run directory is open raises :class:`Terminated` (exit status
+143), so its staging directory is removed as on SIGINT. A
 target directory is only ever replaced if it is empty or holds a manifest, i.e. was
 written by an earlier run; any other directory (``--out .``, ``--out ~``) is refused
 before the work starts, so user files are never deleted.
@@ -37,10 +41,13 @@ from typing import Any
 
 __all__ = [
     "MANIFEST",
+    "SIGTERM_STATUS",
     "RunDirectory",
+    "Terminated",
     "check_file_target",
     "check_target",
     "figures_skip_reason",
+    "lock_path",
     "new_run_id",
     "write_file_atomic",
 ]
@@ -133,18 +140,81 @@ def _digest(path: Path) -> str:
     return h.hexdigest()
 
 
+#: Signals held back while a commit swaps directories (an interrupt in between
+#: would leave the target missing or an ``.old-*`` directory behind).
+_HELD_SIGNALS = frozenset({signal.SIGINT, signal.SIGTERM})
+#: Exit status of a run stopped by SIGTERM (the shell convention 128 + signal).
+SIGTERM_STATUS = 128 + signal.SIGTERM
+
+
+class Terminated(SystemExit):
+    """Raised in the main thread when SIGTERM arrives while a run directory is open.
+
+    A :class:`SystemExit` (status :data:`SIGTERM_STATUS`), so ``except Exception``
+    handlers let it through while ``with`` blocks still clean up their staging.
+    """
+
+    def __init__(self) -> None:
+        super().__init__(SIGTERM_STATUS)
+
+
+def _raise_terminated(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 @contextlib.contextmanager
-def _sigint_held() -> Iterator[None]:
-    """Hold SIGINT back (main thread only) while a few renames run."""
+def _signals_held() -> Iterator[None]:
+    """Hold SIGINT and SIGTERM back (main thread only) while a few renames run."""
     main = threading.current_thread() is threading.main_thread()
     if main and hasattr(signal, "pthread_sigmask"):
-        old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+        old = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS)
         try:
             yield
         finally:
             signal.pthread_sigmask(signal.SIG_SETMASK, old)
     else:
         yield
+
+
+def lock_path(target: Path) -> Path:
+    """The lock file of a commit into ``target``: ``.<name>.lock`` next to it."""
+    return target.parent / f".{target.name}.lock"
+
+
+@contextlib.contextmanager
+def _commit_lock(target: Path) -> Iterator[None]:
+    """Hold the exclusive lock of commits into ``target`` (waits for another commit).
+
+    The lock is an ``flock`` on :func:`lock_path`, removed again by its holder.
+    A waiter that wakes on a lock file its holder has just removed (another
+    inode than the path now names) opens the path again, so two commits never
+    hold the lock at once and no lock file is left behind.
+    """
+    try:
+        import fcntl
+    except ImportError:  # not POSIX: commits are not serialised
+        yield
+        return
+    path = lock_path(target)
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX)
+            try:
+                current = os.stat(path).st_ino
+            except FileNotFoundError:
+                current = None
+            if current == os.fstat(fd).st_ino:
+                break
+        except BaseException:
+            os.close(fd)
+            raise
+        os.close(fd)  # a stale lock file: try the current one
+    try:
+        yield
+    finally:
+        path.unlink(missing_ok=True)
+        os.close(fd)
 
 
 class RunDirectory:
@@ -183,15 +253,22 @@ class RunDirectory:
         option: str = "--out",
     ) -> None:
         self.target = check_target(target, option)
+        self.option = option
         self.kind = kind
         self.command = command
         self.run_id = new_run_id() if run_id is None else run_id
         self.path = self.target.parent / f".{self.target.name}.partial-{self.run_id}"
         self._committed = False
+        self._term_handler: Any = None
 
     def __enter__(self) -> RunDirectory:
         self.target.parent.mkdir(parents=True, exist_ok=True)
         self.path.mkdir()
+        if (
+            threading.current_thread() is threading.main_thread()
+            and signal.getsignal(signal.SIGTERM) == signal.SIG_DFL
+        ):  # SIGTERM, like SIGINT, unwinds through __exit__ (a staging cleanup)
+            self._term_handler = signal.signal(signal.SIGTERM, _raise_terminated)
         return self
 
     def __exit__(
@@ -200,8 +277,13 @@ class RunDirectory:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        if not self._committed:
-            shutil.rmtree(self.path, ignore_errors=True)
+        try:
+            if not self._committed:
+                shutil.rmtree(self.path, ignore_errors=True)
+        finally:
+            if self._term_handler is not None:
+                signal.signal(signal.SIGTERM, self._term_handler)
+                self._term_handler = None
 
     def manifest(self) -> dict[str, Any]:
         """The manifest of the staged files (name, size, SHA-256)."""
@@ -220,22 +302,37 @@ class RunDirectory:
         }
 
     def commit(self) -> Path:
-        """Write the manifest and move the staged directory onto the target."""
+        """Write the manifest and move the staged directory onto the target.
+
+        Commits into one target are serialised by a lock (:func:`lock_path`): a
+        second process waits for the first commit to finish, then replaces its
+        result (each commit is one complete run). Under the lock the target is
+        checked again, so a foreign directory that appeared there during the
+        run is refused, not replaced.
+
+        Raises
+        ------
+        ValueError
+            If the target became a file or a directory no masenv run wrote
+            (the message starts with the option); the staged files are removed
+            on leaving the ``with`` block.
+        """
         (self.path / MANIFEST).write_text(json.dumps(self.manifest(), indent=1) + "\n")
         old = self.target.parent / f".{self.target.name}.old-{self.run_id}"
-        with _sigint_held():
+        with _signals_held(), _commit_lock(self.target):
+            check_target(self.target, self.option)
             replaced = self.target.exists()
-            if replaced:
-                os.rename(self.target, old)
             try:
-                os.rename(self.path, self.target)
-            except OSError:
                 if replaced:
+                    os.rename(self.target, old)
+                os.rename(self.path, self.target)
+            except BaseException:
+                if replaced and old.exists() and not self.target.exists():
                     os.rename(old, self.target)
                 raise
             self._committed = True
-        if replaced:
-            shutil.rmtree(old, ignore_errors=True)
+            if replaced:
+                shutil.rmtree(old, ignore_errors=True)
         return self.target
 
 
