@@ -11,6 +11,7 @@ import torch
 
 from agents import LearnedPolicy
 from train.cli import main as cli_main
+from train.common import outputs
 from train.learn.config import (
     PPOConfig,
     TrainConfig,
@@ -143,8 +144,56 @@ def test_cli_train_ppo_from_scratch(tmp_path, capsys) -> None:
     assert cfg["seed"] == 3
     assert cfg["ppo"]["log_std_init"] == 0.0
     assert LearnedPolicy.load(out / "policy").kind == "ppo"
+    # committed as one run directory: a manifest, no staging left next to it
+    manifest = json.loads((out / outputs.MANIFEST).read_text())
+    assert manifest["kind"] == "train"
+    assert {"config.json", "eval.csv", "result.json"} <= set(manifest["files"])
+    assert [p.name for p in tmp_path.iterdir()] == ["cli"]
     assert cli_main(["train", "ppo", "--set", "ppo.no_such=1"]) == 2
     assert "unknown config field" in capsys.readouterr().err
+
+
+def _files(root) -> dict[str, bytes]:
+    return {
+        str(p.relative_to(root)): p.read_bytes() for p in root.rglob("*") if p.is_file()
+    }
+
+
+class Tripwire(AssertionError):
+    """Raised if a run starts building its environments although it is refused."""
+
+
+def test_a_refused_run_leaves_its_out_untouched(tmp_path, capsys) -> None:
+    out = tmp_path / "run"
+    (out / "policy").mkdir(parents=True)
+    (out / outputs.MANIFEST).write_text("{}")  # an earlier run's directory
+    (out / "config.json").write_text('{"kind": "earlier"}')
+    (out / "policy" / "policy.json").write_text("{}")
+    before = _files(out)
+    args = ["train", "ppo", "--out", str(out), "--no-progress"]
+    assert cli_main([*args, "--set", "env.command_scale=100"]) == 2
+    assert "command scales" in capsys.readouterr().err
+    assert _files(out) == before
+    assert [p.name for p in tmp_path.iterdir()] == ["run"]
+
+
+def test_a_foreign_out_is_refused_before_any_work(
+    tmp_path, capsys, monkeypatch
+) -> None:
+    import train.learn.sb3 as sb3
+
+    def tripwire(*args, **kwargs):  # type: ignore[no-untyped-def]
+        raise Tripwire
+
+    monkeypatch.setattr(sb3, "make_vec_env", tripwire)
+    mine = tmp_path / "mine"
+    (mine / "logs").mkdir(parents=True)
+    (mine / "config.json").write_text("my own")
+    (mine / "logs" / "progress.csv").write_text("my own")
+    before = _files(mine)
+    assert cli_main(["train", "ppo", "--out", str(mine), "--no-progress"]) == 2
+    assert "no masenv run wrote" in capsys.readouterr().err
+    assert _files(mine) == before
 
 
 def test_overrides_are_typed_and_validated() -> None:

@@ -73,6 +73,7 @@ from masenv.clients.learner_view import FEATURES, LearnerOptions
 from masenv.simulator.config import AGENT_KINDS, Scenario
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.leader import reference
+from train.common.outputs import RunDirectory, check_target
 
 __all__ = [
     "DEFAULT_FEATURES",
@@ -566,20 +567,24 @@ def cli(args: argparse.Namespace) -> int:
     from train.learn.sb3 import provenance
 
     cfg = config_from_args(args)
-    out = Path(args.out or f"runs/{cfg.scenario}-ars")
+    out = check_target(args.out or f"runs/{cfg.scenario}-ars")
     command = "masenv " + " ".join(sys.argv[1:]) if sys.argv else None
-    ckpt_dir = out / "checkpoints"
+    # everything (checkpoints too) is staged and committed as one run directory
+    with RunDirectory(out, "train", command=command or "") as run:
+        ckpt_dir = run.path / "checkpoints"
 
-    def checkpoint(it: int, pol: LinearPolicy) -> None:
-        pol.save(ckpt_dir / f"iter_{it:05d}")
+        def checkpoint(it: int, pol: LinearPolicy) -> None:
+            pol.save(ckpt_dir / f"iter_{it:05d}")
 
-    res = train(
-        cfg,
-        progress=not getattr(args, "no_progress", False),
-        checkpoint=checkpoint,
-        info={"provenance": provenance(command)},
-    )
-    path = write_run(out, res, cfg)
+        res = train(
+            cfg,
+            progress=not getattr(args, "no_progress", False),
+            checkpoint=checkpoint,
+            info={"provenance": provenance(command)},
+        )
+        staged = write_run(run.path, res, cfg)
+        final = run.commit()
+    path = final / staged.relative_to(run.path)
     sel = res.policy.info["validation"]
     print(
         f"masenv train ars on {cfg.scenario}: {cfg.iterations} iterations, "

@@ -1,7 +1,9 @@
 """``masenv train ppo --engine rllib``: RLlib 2.58 multi-agent PPO (new API stack).
 
 ``main(cfg, rl)`` trains PPO from scratch on the env's own action with RLlib and
-writes into ``cfg.out`` the same artefacts as the SB3 path (:mod:`train.learn.sb3`)::
+writes into ``cfg.out`` the same artefacts as the SB3 path (:mod:`train.learn.sb3`),
+staged and committed as one run directory (a refused or interrupted run leaves
+``cfg.out`` as it was)::
 
     config.json          resolved TrainConfig + "engine": "rllib" + RLlib settings
     policy/              the selected checkpoint (TrainConfig.select)
@@ -98,6 +100,7 @@ from agents.rllib_policy import (
 from masenv.clients.learner_view import LearnerOptions
 from masenv.simulator.config import AGENT_KINDS, Scenario
 from masenv.simulator.core import BatchedCore
+from train.common.outputs import RunDirectory, check_target
 from train.learn.config import TrainConfig, config_to_dict
 from train.learn.rllib_config import RllibSettings, settings_from_args
 from train.learn.selection import is_better, write_eval_csv
@@ -106,6 +109,7 @@ from train.learn.shared import (
     config_from_args,
     evaluate_policy,
     provenance,
+    relocated,
     summary_lines,
     training_scenario,
 )
@@ -567,14 +571,30 @@ def main(
     start = time.perf_counter()
     cfg = raw_env_config(cfg).resolved()
     check_supported(cfg, rl)
+    target = check_target(cfg.out)
     torch.set_num_threads(cfg.torch_threads)
     scn = training_scenario(cfg)
     mapping = module_of_kind(scn, rl.policies)
+    algo_config = build_algo_config(cfg, rl, scn)
+    with RunDirectory(target, "train", command=command or "") as run:
+        res = _train(cfg, rl, scn, mapping, algo_config, run.path, start, command)
+        final = run.commit()
+    return relocated(res, final)
+
+
+def _train(
+    cfg: TrainConfig,
+    rl: RllibSettings,
+    scn: Scenario,
+    mapping: dict[str, str],
+    algo_config: PPOConfig,
+    out: Path,
+    start: float,
+    command: str | None,
+) -> TrainResult:
+    """The body of :func:`main`: train and write every artefact into ``out``."""
     agents = [f"follower_{j}" for j in range(scn.size)]
     copies = rl.copies_for(cfg.n_envs)
-    algo_config = build_algo_config(cfg, rl, scn)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
     doc = config_to_dict(cfg)
     doc["engine"] = "rllib"
     doc["rllib"] = dataclasses.asdict(rl)

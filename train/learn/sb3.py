@@ -1,6 +1,9 @@
 """``masenv train KIND`` on the SB3 engine: PPO or SAC (from scratch or residual).
 
-``main(cfg)`` trains one policy and writes into ``cfg.out``::
+``main(cfg)`` trains one policy and writes into ``cfg.out`` (checked before any
+work; staged and committed at the end as one run directory with a manifest, see
+:class:`train.common.outputs.RunDirectory`, so a refused or interrupted run
+leaves ``cfg.out`` as it was)::
 
     config.json          resolved TrainConfig (every default filled in)
     policy/              the selected bundle (TrainConfig.select)
@@ -47,6 +50,8 @@ from agents.residual import ResidualConfig
 from agents.sac import build_sac
 from agents.sb3_build import build_ppo, critic_only, make_vec_env
 from agents.sb3_policy import BUNDLE_FILES, LearnedPolicy
+from masenv.simulator.config import Scenario
+from train.common.outputs import RunDirectory, check_target
 from train.learn.config import (
     SAC_ALGORITHM,
     PPOConfig,
@@ -61,6 +66,7 @@ from train.learn.shared import (
     config_from_args,
     evaluate_policy,
     provenance,
+    relocated,
     summary_lines,
     training_scenario,
 )
@@ -218,14 +224,10 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
     # that moves during a long run (a merge) must not be recorded as its source
     prov = provenance(command)
     cfg = cfg.resolved()
+    target = check_target(cfg.out)
     torch.set_num_threads(cfg.torch_threads)
-    out = Path(cfg.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=1) + "\n")
     scn = training_scenario(cfg)
-    agents = [f"follower_{j}" for j in range(scn.size)]
-    learner = cfg.learner
-    residual: ResidualConfig | None = cfg.residual if learner.is_residual else None
+    residual: ResidualConfig | None = cfg.residual if cfg.learner.is_residual else None
     venv: VecEnv
     venv, policy_input = make_vec_env(
         cfg.policy_kind,
@@ -235,8 +237,31 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
         entries=cfg.policy_entries,
         max_neighbours=cfg.max_neighbours,
         options=cfg.options,
-        critic_state=learner.central_critic,
+        critic_state=cfg.learner.central_critic,
     )
+    try:
+        with RunDirectory(target, "train", command=command or "") as run:
+            res = _train(cfg, scn, venv, policy_input, run.path, prov, start, command)
+            final = run.commit()
+    finally:
+        venv.close()
+    return relocated(res, final)
+
+
+def _train(
+    cfg: TrainConfig,
+    scn: Scenario,
+    venv: VecEnv,
+    policy_input: PolicyInput,
+    out: Path,
+    prov: dict[str, Any],
+    start: float,
+    command: str | None,
+) -> TrainResult:
+    """The body of :func:`main`: train and write every artefact into ``out``."""
+    (out / "config.json").write_text(json.dumps(config_to_dict(cfg), indent=1) + "\n")
+    agents = [f"follower_{j}" for j in range(scn.size)]
+    learner = cfg.learner
     sac = learner.algorithm == SAC_ALGORITHM
     hp: PPOConfig | SACConfig = cfg.sac if sac else cfg.ppo
     assert hp.gamma is not None  # resolved
@@ -352,7 +377,6 @@ def main(cfg: TrainConfig, command: str | None = None) -> TrainResult:
     text = json.dumps(prov, indent=1) + "\n"
     (out / "provenance.json").write_text(text)
     (policy_dir / "provenance.json").write_text(text)
-    venv.close()
     return result
 
 

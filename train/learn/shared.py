@@ -39,6 +39,7 @@ __all__ = [
     "config_from_args",
     "evaluate_policy",
     "provenance",
+    "relocated",
     "summary_lines",
     "training_scenario",
 ]
@@ -56,6 +57,12 @@ class TrainResult:
     history: list[dict[str, Any]] = field(default_factory=list)
     best: dict[str, Any] | None = None
     final: dict[str, Any] | None = None
+
+
+def relocated(res: TrainResult, out: Path) -> TrainResult:
+    """``res`` with its paths moved from the staging directory to ``out``."""
+    policy = out / res.policy_path.relative_to(res.out)
+    return dataclasses.replace(res, out=out, policy_path=policy)
 
 
 def training_scenario(cfg: TrainConfig) -> Scenario:
