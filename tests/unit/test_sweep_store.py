@@ -20,6 +20,7 @@ from train.sweep.store import (
     TaskStats,
     check_out,
     code_fingerprint,
+    entry_digest,
     locked,
 )
 
@@ -156,6 +157,50 @@ def test_old_store_format_is_not_read(
     arrays["meta"] = np.array(json.dumps(meta))
     np.savez(path.with_suffix(""), **arrays)  # type: ignore[arg-type]
     assert store.load(result.task_id) is None
+
+
+def _rewrite(path: Path, change, redigest: bool = False) -> None:  # type: ignore[no-untyped-def]
+    """Rewrite an entry in place with ``change(arrays)`` applied to its arrays."""
+    with np.load(path) as data:
+        arrays = {k: np.array(data[k]) for k in data.files}
+    meta = json.loads(str(arrays.pop("meta")))
+    change(arrays)
+    if redigest:
+        meta["digest"] = entry_digest(meta, arrays)
+    arrays["meta"] = np.array(json.dumps(meta))
+    np.savez(path.with_suffix(""), **arrays)  # type: ignore[arg-type]
+
+
+def test_an_entry_with_altered_values_is_refused(
+    tmp_path: Path, recorded: tuple[TaskResult, TaskStats]
+) -> None:
+    result, stats = recorded
+    store = ResultStore(tmp_path)
+    path = store.save(result, stats)
+    tid = result.task_id
+    name = next(k for k in result.metrics if np.isfinite(result.metrics[k]).any())
+
+    def halve(arrays: dict[str, np.ndarray]) -> None:
+        arrays[f"metric:{name}"] = arrays[f"metric:{name}"] / 2
+
+    _rewrite(path, halve)
+    assert store.load(tid) is None  # same id and fingerprint, other values
+    assert not store.valid(tid)
+
+    def flip(arrays: dict[str, np.ndarray]) -> None:
+        arrays["diverged"] = ~arrays["diverged"]
+
+    store.save(result, stats)
+    _rewrite(path, flip)
+    assert store.load(tid) is None
+    # the digest is a checksum, not a signature: recomputed, the entry is read
+    store.save(result, stats)
+    _rewrite(path, halve, redigest=True)
+    loaded = store.load(tid)
+    assert loaded is not None
+    assert np.array_equal(
+        loaded[0].metrics[name], result.metrics[name] / 2, equal_nan=True
+    )
 
 
 def test_sweep_directory_checks(tmp_path: Path) -> None:

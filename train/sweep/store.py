@@ -7,6 +7,15 @@ task id, the SHA-256 of the task's content, so it is idempotent (writing a
 result twice writes the same file) and content-addressed (any later sweep with
 the same task reuses it). An entry counts only if it was computed by the same
 code (:func:`code_fingerprint`); an unreadable or foreign entry is run again.
+
+Trust model. The store trusts whoever can write into the sweep directory, as it
+trusts the code it runs: entries are loaded without pickles (plain arrays and a
+JSON header), so a hostile file can at worst supply wrong numbers, never run
+code. Against wrong numbers each entry carries a SHA-256 digest of its header
+and of every stored array (name, dtype, shape and bytes), checked on every read:
+an entry whose values were rewritten, truncated or bit-rotted without its digest
+being recomputed is refused and its task runs again. The digest is a checksum,
+not a signature: someone who deliberately recomputes it is not detected.
 """
 
 from __future__ import annotations
@@ -40,11 +49,12 @@ __all__ = [
     "TaskStats",
     "check_out",
     "code_fingerprint",
+    "entry_digest",
     "locked",
 ]
 
-#: Version of a store entry's layout.
-STORE_FORMAT = 1
+#: Version of a store entry's layout (2: the header carries a digest of the values).
+STORE_FORMAT = 2
 #: The plan file that marks a directory as a sweep directory.
 MARKER = "sweep.json"
 #: Sub-directory of the results store.
@@ -128,14 +138,32 @@ _UNREADABLE = (
 )
 
 
+def entry_digest(meta: dict[str, Any], arrays: dict[str, np.ndarray]) -> str:
+    """SHA-256 of an entry: its header (without ``digest``) and every array.
+
+    Each array enters with its name, dtype, shape and C-order bytes, in name order,
+    so a changed value, a changed type or a renamed array changes the digest.
+    """
+    h = hashlib.sha256()
+    head = {k: v for k, v in meta.items() if k != "digest"}
+    h.update(json.dumps(head, sort_keys=True).encode() + b"\0")
+    for name in sorted(arrays):
+        value = np.ascontiguousarray(arrays[name])
+        h.update(f"{name}|{value.dtype.str}|{value.shape}".encode() + b"\0")
+        h.update(value.tobytes() + b"\0")
+    return h.hexdigest()
+
+
 class ResultStore:
     """Finished tasks, one ``<task_id>.npz`` file each, written atomically.
 
     An entry holds the :class:`~train.bench.benchmark.TaskResult` (metrics and
     divergence flags as float64 / bool arrays, exactly; the first-seed trajectory
-    of a recording task) and its :class:`TaskStats`. :meth:`load` returns ``None``
-    for a missing, unreadable or foreign entry (another task id, another store
-    format, another code fingerprint), which the sweep then runs again.
+    of a recording task), its :class:`TaskStats` and a digest of both
+    (:func:`entry_digest`). :meth:`load` returns ``None`` for a missing,
+    unreadable, foreign (another task id, another store format, another code
+    fingerprint) or altered (digest mismatch) entry, which the sweep then runs
+    again.
     """
 
     def __init__(self, root: str | os.PathLike[str]) -> None:
@@ -168,6 +196,7 @@ class ResultStore:
             "trajectory_wall": None if ro is None else ro.wall,
             "stats": dataclasses.asdict(stats),
         }
+        meta["digest"] = entry_digest(meta, arrays)
         arrays["meta"] = np.array(json.dumps(meta))
         buf = io.BytesIO()
         np.savez(buf, **arrays)  # type: ignore[arg-type]
@@ -184,10 +213,13 @@ class ResultStore:
             or meta["stats"].get("fingerprint") != want
         ):
             return None
+        values = {k: data[k] for k in data.files if k != "meta"}
+        if meta.get("digest") != entry_digest(meta, values):
+            return None  # values rewritten after the entry was written
         return meta
 
     def valid(self, task_id: str, fingerprint: str | None = None) -> bool:
-        """Whether ``task_id`` has an entry by this code (reads its metadata only)."""
+        """Whether ``task_id`` has an entry by this code with intact values."""
         path = self.path(task_id)
         if not path.is_file():
             return False
