@@ -196,6 +196,23 @@ def test_a_foreign_out_is_refused_before_any_work(
     assert _files(mine) == before
 
 
+def test_ars_refuses_a_foreign_out_before_any_work(
+    tmp_path, capsys, monkeypatch
+) -> None:
+    import train.learn.ars as ars
+
+    def tripwire(*args, **kwargs):  # type: ignore[no-untyped-def]
+        raise Tripwire
+
+    monkeypatch.setattr(ars, "train", tripwire)
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / "result.json").write_text("my own")
+    assert cli_main(["train", "ars", "--out", str(mine), "--no-progress"]) == 2
+    assert "no masenv run wrote" in capsys.readouterr().err
+    assert _files(mine) == {"result.json": b"my own"}
+
+
 def test_overrides_are_typed_and_validated() -> None:
     assert parse_override("ppo.learning_rate=1e-4") == ("ppo.learning_rate", 1e-4)
     assert parse_override("progress_bar=false") == ("progress_bar", False)
