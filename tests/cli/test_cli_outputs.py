@@ -140,6 +140,7 @@ def test_a_run_directory_restores_the_sigterm_handler(tmp_path: Path) -> None:
 
 RACERS = 4
 ROUNDS = 60
+PROCESS_ROUNDS = 400
 
 
 def test_concurrent_commits_take_turns(tmp_path: Path) -> None:
@@ -173,6 +174,33 @@ def test_concurrent_commits_take_turns(tmp_path: Path) -> None:
     manifest = json.loads((target / outputs.MANIFEST).read_text())
     assert (target / "who.txt").read_text() == manifest["run_id"]
     assert manifest["run_id"] in committed
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+
+
+def test_two_processes_committing_into_one_out(tmp_path: Path) -> None:
+    """Two real processes racing commits: both exit 0, one complete run is left."""
+    target = tmp_path / "res"
+    script = textwrap.dedent(
+        f"""
+        import sys
+        sys.path.insert(0, {str(ROOT)!r})
+        from train.common.outputs import RunDirectory
+        for r in range({PROCESS_ROUNDS}):
+            run_id = f"p{{sys.argv[1]}}-r{{r}}"
+            with RunDirectory({str(target)!r}, "test", run_id=run_id) as run:
+                (run.path / "who.txt").write_text(run_id)
+                run.commit()
+        """
+    )
+    procs = [
+        subprocess.Popen([sys.executable, "-c", script, str(k)], stderr=subprocess.PIPE)
+        for k in range(2)
+    ]
+    errs = [p.communicate(timeout=scaled(120))[1] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], errs
+    manifest = json.loads((target / outputs.MANIFEST).read_text())
+    assert (target / "who.txt").read_text() == manifest["run_id"]
+    assert manifest["run_id"] in {f"p{k}-r{PROCESS_ROUNDS - 1}" for k in range(2)}
     assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
 
 

@@ -98,11 +98,26 @@ def check_target(target: str | os.PathLike[str], option: str = "--out") -> Path:
         If the path is empty, exists as a file, is a non-empty directory that no
         earlier run wrote (no :data:`MANIFEST`), or cannot be created (the
         message starts with ``option``).
+
+    Notes
+    -----
+    An existing target is inspected under its commit lock (see
+    :meth:`RunDirectory.commit`), so a commit of another process in progress is
+    never seen half-way (the target renamed away for an instant).
     """
     text = os.fspath(target)
     if not text.strip():
         raise ValueError(f"{option}: must not be empty")
     path = Path(text).expanduser()
+    parent = path.parent
+    if parent.is_dir() and os.access(parent, os.W_OK | os.X_OK):
+        with _commit_lock(path):
+            return _check_target(path, option)
+    return _check_target(path, option)
+
+
+def _check_target(path: Path, option: str) -> Path:
+    """The checks of :func:`check_target` on an expanded path (no lock taken)."""
     if path.exists() or path.is_symlink():
         if not path.is_dir():
             raise ValueError(f"{option}: {path} exists and is not a directory")
@@ -320,7 +335,7 @@ class RunDirectory:
         (self.path / MANIFEST).write_text(json.dumps(self.manifest(), indent=1) + "\n")
         old = self.target.parent / f".{self.target.name}.old-{self.run_id}"
         with _signals_held(), _commit_lock(self.target):
-            check_target(self.target, self.option)
+            _check_target(self.target, self.option)
             replaced = self.target.exists()
             try:
                 if replaced:
