@@ -55,6 +55,9 @@ __all__ = [
 SWEEP_FORMAT = 1
 #: Most grid points of one sweep.
 MAX_POINTS = 10_000
+#: Most tasks of one sweep (grid points x controllers x seed chunks), checked
+#: before the plan lists them: each task is a record held in memory while planning.
+MAX_TASKS = 200_000
 #: Longest label part of a point directory name.
 MAX_LABEL = 80
 
@@ -155,6 +158,15 @@ class SweepConfig:
         object.__setattr__(self, "seeds", probe.seeds)
         object.__setattr__(self, "horizon", probe.horizon)
         object.__setattr__(self, "chunk_size", probe.chunk_size)
+        chunks = -(-len(probe.seeds) // probe.chunk_size)
+        tasks = size * len(self.controllers) * chunks
+        if tasks > MAX_TASKS:
+            raise BenchError(
+                f"the sweep has {size} points x {len(self.controllers)} controllers x "
+                f"{chunks} seed chunks = {tasks} tasks > {MAX_TASKS}; pass fewer "
+                "--seeds or a larger --chunk-size, or split the sweep",
+                "--seeds",
+            )
         object.__setattr__(self, "x0_std", probe.x0_std)
 
     def bench_config(
