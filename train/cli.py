@@ -374,7 +374,7 @@ def _add_report(sub: SubParsers) -> None:
         "report",
         help="re-make (or --check) every generated README table from its command",
         description="Run the command of every generated table (bench, speed), store "
-        "its output under docs/results/NAME/ and rewrite the marked blocks of "
+        "its output under docs/report/NAME/ and rewrite the marked blocks of "
         "README.md and docs/*.md; --check compares without running.",
     )
     add_arguments(p)

@@ -89,7 +89,7 @@ def dangling_references(root: Path) -> list[str]:
                 found.append(f"{where}: cites a ticket {m.group(0)!r}")
             for m in _DOCS_PATH.finditer(line):
                 if _PLACEHOLDER.search(m.group(0)):
-                    continue  # a template such as docs/results/NAME/
+                    continue  # a template such as docs/report/NAME/
                 if not (root / m.group(0)).exists():
                     found.append(f"{where}: {m.group(0)} does not exist")
             if path.suffix == ".md":
@@ -128,7 +128,7 @@ _MODEL_TEXT = f"# Model\n\n## {SIGN}1 Plant\n\n### {SIGN}1.2 Delays\n"
 _GOOD = (
     f'"""Plant of docs/model.md {SIGN}1, delays in {SIGN}1.2 (docs/model.md)."""\n'
     f"# the table of docs/model.md {SIGN}1.2 lists them\n"
-    "# outputs go to docs/results/NAME/, one directory per block\n"
+    "# outputs go to docs/report/NAME/, one directory per block\n"
 )
 #: (planted line, fragment of the expected complaint). Spelled in pieces so that
 #: this file does not cite anything itself.

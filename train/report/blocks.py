@@ -3,7 +3,7 @@
 A block is one table (and its figures) in the README or a ``docs/`` page. Its text
 sits between two markers, ``<!-- report:NAME -->`` and ``<!-- /report:NAME -->``,
 and is the file :attr:`ReportBlock.show` of the output directory
-``docs/results/NAME/`` that the block's command wrote. ``masenv report`` runs the
+``docs/report/NAME/`` that the block's command wrote. ``masenv report`` runs the
 commands and rewrites the marked text; ``masenv report --check`` only compares the
 marked text with the stored outputs, so a number in the README that no command
 printed is found by the test suite.
@@ -17,7 +17,7 @@ from pathlib import Path
 __all__ = ["BLOCKS", "RESULTS_DIR", "ReportBlock", "block_names"]
 
 #: Where the blocks' command outputs are stored, relative to the repository root.
-RESULTS_DIR = Path("docs") / "results"
+RESULTS_DIR = Path("docs") / "report"
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@
     masenv report --list          # the blocks and their commands
 
 Each block's command runs as its own ``masenv`` process (exactly what a user would
-type, printed first) and writes ``docs/results/NAME/`` atomically; the marked text
+type, printed first) and writes ``docs/report/NAME/`` atomically; the marked text
 of README.md and every ``docs/*.md`` page is then rewritten from it. ``--check``
 runs nothing: it fails when a marked text differs from what its stored output
 renders to, when a marker names no block, or when a block is marked nowhere.
