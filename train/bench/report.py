@@ -9,6 +9,7 @@ outputs.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -38,6 +39,21 @@ _TABLE_METRICS = (
     ("phase_lag_deg", 1.0, "lag (deg)"),
     ("u_tv", 1.0, "TV(u)"),
 )
+
+
+def strict_json(obj: Any) -> Any:
+    """``obj`` with every non-finite float replaced by ``None`` (JSON ``null``).
+
+    Standard JSON has no NaN or infinity; a diverged row's metrics are NaN, so
+    ``results.json`` writes them as ``null`` and stays readable by strict parsers.
+    """
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: strict_json(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [strict_json(v) for v in obj]
+    return obj
 
 
 def _table_rows(doc: dict[str, Any]) -> list[tuple[str, float, str]]:
@@ -196,7 +212,8 @@ def write(
 ) -> Path:
     """Write every artefact of a run into ``out`` atomically; return ``out``.
 
-    ``results.json`` (with the run id), ``results.md``, ``results.csv``, the
+    ``results.json`` (strict JSON: NaN as ``null``; with the run id),
+    ``results.md``, ``results.csv``, the
     figures if ``figures`` (and matplotlib is installed) and the manifest (with
     ``provenance``, default :func:`train.common.provenance.provenance` taken now)
     are written into a staging directory that replaces ``out`` only when complete.
@@ -205,7 +222,9 @@ def write(
     with RunDirectory(out, "bench", command=command, provenance=provenance) as run_dir:
         doc = {**doc, "run_id": run_dir.run_id}
         stage = run_dir.path
-        (stage / "results.json").write_text(json.dumps(doc, indent=1))
+        (stage / "results.json").write_text(
+            json.dumps(strict_json(doc), indent=1, allow_nan=False)
+        )
         table = markdown_table(doc)
         extra = ""
         if "decomposition" in doc:

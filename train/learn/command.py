@@ -23,6 +23,7 @@ TRAINERS: dict[str, str] = {
     "sb3": "train.learn.sb3",
     "rllib": "train.learn.rllib",
     "linear": "train.learn.ars",
+    "torch": "train.learn.batched_command",
 }
 
 

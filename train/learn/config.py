@@ -54,7 +54,7 @@ TEST_SEEDS: tuple[int, ...] = (0, 1, 2, 3, 4)
 #: (:class:`masenv.clients.learner_view.LearnerOptions`): commands of +-2 (the
 #: designer's bound on the commands the task needs; see ``command_scale``) and
 #: the local consensus error with the filtered rates of xi, of the own output and
-#: of each received neighbour output. Issue 10's ablation (docs/rl-experiments.md)
+#: of each received neighbour output. The learner ablation (docs/rl-experiments.md)
 #: shows the raw env view (+-50 commands, outputs only) does not learn. Residuals
 #: act on the raw env (their base controller's command).
 LEARNER_PRESET = LearnerOptions(
@@ -250,7 +250,7 @@ class TrainConfig:
     seed : int
         Run seed (torch, action sampling, env copies via ``seed_offset``).
     n_envs : int
-        Simulated copies B (SB3 sees B x N sub-envs). Default 8 (issue 4).
+        Simulated copies B (SB3 sees B x N sub-envs). Default 8.
     out : str
         Output directory.
     horizon : float or None
@@ -278,11 +278,12 @@ class TrainConfig:
         total variation of u, summed over agents, is at most ``select_tv_ratio``
         times that of the first evaluation, i.e. of the base controller for a
         residual, whose first evaluation is exactly the base controller) or
-        ``"last"``. ``None``: ``"best-tv"`` for residuals (issue 4 bounds the TV
+        ``"last"``. ``None``: ``"best-tv"`` for residuals (the residual's acceptance
+        bounds the TV
         increase), ``"best"`` for PPO from scratch (its first evaluation is a
         random policy).
     select_tv_ratio : float
-        TV bound of ``"best-tv"``. Default 1.5 (issue 4: at most +50 %).
+        TV bound of ``"best-tv"``. Default 1.5 (at most +50 %).
     policy_entries : tuple of str or None
         Observation blocks the policy reads (:mod:`agents.policy_input`); ``None``:
         the env's blocks except ``time``, plus every residual extra
@@ -379,7 +380,7 @@ class TrainConfig:
             "eval_seeds",
             not held,
             f"{held} are test seeds of the benchmark ({TEST_SEEDS}): never train, "
-            "select or tune on them (issue 10 protocol)",
+            "select or tune on them (the comparison protocol)",
         )
         first = self.seed_offset + self.seed
         copies = set(range(first, first + self.n_envs))

@@ -14,6 +14,10 @@ from collections.abc import Callable, Mapping
 from typing import Any
 
 import controllers
+
+# the default cases register first, so the table's order never depends on which
+# case module a process imported first
+import train.speed.loops  # noqa: F401
 from masenv import scenarios
 from masenv.simulator.core import BatchedCore
 from train.speed.registry import (

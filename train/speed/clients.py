@@ -26,6 +26,9 @@ from typing import Any
 
 import numpy as np
 
+# the default cases register first, so the table's order never depends on which
+# case module a process imported first
+import train.speed.loops  # noqa: F401
 from masenv.clients.pettingzoo_env import ConsensusEnv
 from masenv.simulator.core import BatchedCore
 from train.speed.registry import (
