@@ -14,7 +14,8 @@ from agents import policies, torch_policy
 from agents.policies import load_policy
 from agents.torch_policy import ACTOR_FILE, TorchPolicy
 from train.learn import batched_ppo as bp
-from train.speed import command as speed
+from train.speed import ppo_cases
+from train.speed import registry as speed_registry
 
 #: A small trainer: 8 copies, 8 steps per rollout, episodes of 0.1 s (5 steps).
 TINY: dict[str, Any] = {
@@ -210,10 +211,10 @@ def test_bundle_load_names_what_is_wrong(tmp_path: Path) -> None:
 
 def test_batched_speed_cases_are_registered_and_run() -> None:
     for key in ("ppo_batched", "ppo_zero_cost_batched"):
-        assert key in speed.PPO_CASES
-        assert not speed.CASES[key].default
-    assert "ppo_batched_vs_zero_cost" in speed.TARGETS
-    loop = speed._BatchedPPOLoop(True, {**TINY, "scenario": "default"}, 0)
+        assert key in ppo_cases.PPO_CASES
+        assert not speed_registry.CASES[key].default
+    assert "ppo_batched_vs_zero_cost" in speed_registry.TARGETS
+    loop = ppo_cases._BatchedPPOLoop(True, {**TINY, "scenario": "default"}, 0)
     assert loop.units_per_step == 8 * 8 * 5
     loop.run(2)
     assert loop.trainer.iterations == 2

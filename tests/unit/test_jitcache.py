@@ -199,7 +199,7 @@ def test_closed_loop_for_one_cached_loop_per_kernel() -> None:
     names = {d.py_func.__qualname__ for d in (loop, other)}
     assert names == {
         "closed_loop__controllers_pid__pid_step",
-        "closed_loop__controllers_atcbaic__atcbaic_step",
+        "closed_loop__controllers_atcbaic_kernel__atcbaic_step",
     }
     # the controller is bound in each copy's globals, not shared
     assert loop.py_func.__globals__["_kernel"] is pid_step

@@ -787,7 +787,7 @@ def validate(
         ``rms`` (per agent, mean over seeds, NaN if every seed diverged),
         ``rms_mean``, ``u_tv`` (per agent), ``diverged`` (count).
     """
-    from train.bench.benchmark import bench_scenario, evaluate
+    from train.bench.scoring import bench_scenario, evaluate
 
     ro = rollout_learned(policy, policy.scenario, seeds, seconds, x0_std)
     scn = bench_scenario(policy.scenario, seconds, x0_std)
