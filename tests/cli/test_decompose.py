@@ -199,3 +199,56 @@ def test_decomposition_rollout_of_fair_rows_uses_the_plain_bench_path():
     np.testing.assert_array_equal(
         np.nanmean(per["rms"], axis=0), dec.rows["nocomp"]["rms"]
     )
+
+
+def test_decompose_runs_in_seed_chunks_with_the_same_result(monkeypatch):
+    """``--decompose`` honours ``--chunk-size``: no batch holds more seeds than the
+    chunk (memory bounded in seeds), and the result is that of one batch, bit for
+    bit (every per-seed metric is kept and averaged at the end)."""
+    seeds, horizon = (100, 101, 102), 2.0
+    whole = decompose.decompose("default", seeds=seeds, horizon=horizon)
+    batches: list[int] = []
+    real_rollout, real_oracle = decompose_rollouts()
+
+    def counting_rollout(scn, policy, part, *a, **kw):
+        batches.append(len(part))
+        return real_rollout(scn, policy, part, *a, **kw)
+
+    def counting_oracle(scn, part):
+        batches.append(len(part))
+        return real_oracle(scn, part)
+
+    monkeypatch.setattr("agents.rollout.rollout", counting_rollout)
+    monkeypatch.setattr(decompose, "neighbour_oracle_rollout", counting_oracle)
+    parts = decompose.decompose("default", seeds=seeds, horizon=horizon, chunk_size=2)
+    assert batches and max(batches) == 2
+    assert sum(batches) == len(seeds) * len(parts.rows)
+    assert json.dumps(parts.to_dict()) == json.dumps(whole.to_dict())
+
+
+def decompose_rollouts():
+    """The real rollout functions the decomposition calls."""
+    import agents.rollout
+
+    return agents.rollout.rollout, decompose.neighbour_oracle_rollout
+
+
+def test_bench_passes_its_chunk_size_to_the_decomposition(monkeypatch):
+    seen: dict[str, int] = {}
+
+    def fake(*args, chunk_size, **kw):
+        seen["chunk_size"] = chunk_size
+        raise SystemExit(0)
+
+    monkeypatch.setattr(pipeline, "decompose", fake)
+    cfg = bench_settings.BenchConfig(
+        controllers=("pid",), seeds=(100,), horizon=1.0, decompose=True, chunk_size=3
+    )
+    with pytest.raises(SystemExit):
+        pipeline.attach_decomposition(cfg, {"window": [0.5, 1.0]})
+    assert seen == {"chunk_size": 3}
+
+
+def test_decompose_chunk_size_is_checked_before_any_run():
+    with pytest.raises(ValueError, match="chunk_size"):
+        decompose.decompose("default", seeds=(100,), horizon=1.0, chunk_size=0)

@@ -63,7 +63,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import time
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -78,6 +78,8 @@ from masenv.simulator.core import BatchedCore
 from masenv.simulator.graph import neighbour_table
 from masenv.simulator.leader import reference
 from masenv.simulator.recorder import TrajectoryRecorder
+from masenv.simulator.validation import check_int
+from train.bench.settings import DEFAULT_CHUNK
 
 __all__ = [
     "ADAPTIVE_CONTROLLER",
@@ -277,9 +279,25 @@ def row_metrics(
     scn: Scenario, ro: Rollout, window: tuple[float, float]
 ) -> dict[str, Any]:
     """Per-agent seed-mean RMS and TV(u), their team means, divergences."""
+    return _summary(_per_seed(scn, ro, window))
+
+
+def _per_seed(
+    scn: Scenario, ro: Rollout, window: tuple[float, float]
+) -> dict[str, np.ndarray]:
+    """Per-seed, per-agent ``rms`` and ``u_tv`` (S, N) and ``diverged`` (S,)."""
     from train.bench.scoring import evaluate
 
     per = evaluate(scn, ro, window)
+    return {
+        "rms": per["rms"],
+        "u_tv": per["u_tv"],
+        "diverged": np.asarray(ro.diverged, dtype=bool),
+    }
+
+
+def _summary(per: Mapping[str, np.ndarray]) -> dict[str, Any]:
+    """Seed means of per-seed values (:func:`_per_seed`, chunks concatenated)."""
     rms = np.nanmean(per["rms"], axis=0)
     tv = np.nanmean(per["u_tv"], axis=0)
     return {
@@ -287,8 +305,28 @@ def row_metrics(
         "team_rms": float(np.mean(rms)),
         "u_tv": [float(v) for v in tv],
         "team_u_tv": float(np.mean(tv)),
-        "diverged": int(ro.diverged.sum()),
+        "diverged": int(per["diverged"].sum()),
     }
+
+
+def _chunked(
+    run: Callable[[Sequence[int]], Rollout],
+    scn: Scenario,
+    seeds: Sequence[int],
+    window: tuple[float, float],
+    chunk_size: int,
+) -> dict[str, Any]:
+    """:func:`row_metrics` of ``run`` over ``seeds``, ``chunk_size`` seeds a batch.
+
+    Only one chunk's trajectories are alive at a time, so memory is bounded by
+    ``chunk_size``, not by the number of seeds; every seed's metrics are kept and
+    averaged at the end (a seed's trajectory does not depend on its batch).
+    """
+    parts = [
+        _per_seed(scn, run(seeds[k : k + chunk_size]), window)
+        for k in range(0, len(seeds), chunk_size)
+    ]
+    return _summary({m: np.concatenate([p[m] for p in parts]) for m in parts[0]})
 
 
 def decompose(
@@ -299,6 +337,7 @@ def decompose(
     window: tuple[float, float] | None = None,
     x0_std: float = BENCH_X0_STD,
     neighbours: bool = True,
+    chunk_size: int = DEFAULT_CHUNK,
 ) -> Decomposition:
     """Run every row of :data:`ROWS` on ``scenario`` and compute the shares.
 
@@ -317,7 +356,11 @@ def decompose(
     neighbours : bool
         Run the neighbour-oracle row (a Python-loop rollout, slower than the
         others); without it ``chain`` and ``rest`` are ``nan``.
+    chunk_size : int
+        Seeds per batch of the core (the bench's ``--chunk-size``): memory is
+        bounded by it; the result does not depend on it.
     """
+    chunk_size = check_int(chunk_size, "decompose.chunk_size", 1)
     from agents.rollout import rollout
     from agents.scripted import ScriptedPolicy
     from train.bench.scoring import bench_scenario
@@ -336,20 +379,31 @@ def decompose(
     ]
     info = {r.name: r for r in ROWS}
     rows: dict[str, dict[str, Any]] = {}
+    seeds = tuple(seeds)
     for row, ctrl_name, scn in plans:
-        ctx = controllers.ControlContext.from_scenario(scn)
-        ro = rollout(scn, ScriptedPolicy(controllers.make(ctrl_name, ctx)), seeds)
+
+        def run(
+            part: Sequence[int], scn: Scenario = scn, name: str = ctrl_name
+        ) -> Rollout:
+            ctx = controllers.ControlContext.from_scenario(scn)
+            return rollout(scn, ScriptedPolicy(controllers.make(name, ctx)), part)
+
         rows[row] = {
             "privileged": info[row].privileged,
             "what": info[row].what,
-            **row_metrics(scn, ro, win),
+            **_chunked(run, scn, seeds, win, chunk_size),
         }
     if neighbours:
-        ro = neighbour_oracle_rollout(base, seeds)
         rows["ideal+neighbours"] = {
             "privileged": True,
             "what": info["ideal+neighbours"].what,
-            **row_metrics(base, ro, win),
+            **_chunked(
+                lambda part: neighbour_oracle_rollout(base, part),
+                base,
+                seeds,
+                win,
+                chunk_size,
+            ),
         }
     team = {k: v["team_rms"] for k, v in rows.items() if not v["diverged"]}
     agent = {k: np.asarray(v["rms"]) for k, v in rows.items() if not v["diverged"]}

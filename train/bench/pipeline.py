@@ -40,6 +40,7 @@ def attach_decomposition(cfg: BenchConfig, doc: dict[str, Any]) -> dict[str, Any
         cfg.horizon,
         window=(float(doc["window"][0]), float(doc["window"][1])),
         x0_std=cfg.x0_std,
+        chunk_size=cfg.chunk_size,
     )
     return {**doc, "decomposition": dec.to_dict()}
 
