@@ -38,6 +38,7 @@ __all__ = [
     "Policy",
     "bundle_dir",
     "read_metadata",
+    "recorded_period",
     "write_metadata",
 ]
 
@@ -48,6 +49,27 @@ BUNDLE_META = "policy.json"
 BUNDLE_VERSION = 2
 #: Engine of a bundle whose metadata names none (the first engine, SB3).
 DEFAULT_ENGINE = "sb3"
+
+
+def recorded_period(train_config: Mapping[str, Any]) -> int | None:
+    """The RL period (plant steps) a bundle's ``train_config`` records, checked.
+
+    ``None`` when it records none (the scenario's ``substeps`` then apply). An
+    integer >= 1 (an integral float such as ``10.0`` too, as JSON may store it);
+    anything else is a ``ValueError`` naming ``train_config.period``.
+    """
+    value = train_config.get("period")
+    if value is None:
+        return None
+    integral = isinstance(value, int) or (
+        isinstance(value, float) and np.isfinite(value) and value.is_integer()
+    )
+    if isinstance(value, bool) or not integral or value < 1:
+        raise ValueError(
+            f"{BUNDLE_META}: train_config.period: an int >= 1 (plant steps per RL "
+            f"step), got {value!r}"
+        )
+    return int(value)
 
 
 class Policy(Protocol):

@@ -46,7 +46,13 @@ from ray.rllib.core.rl_module.rl_module import RLModule
 from stable_baselines3.common.running_mean_std import RunningMeanStd
 
 from agents import registry
-from agents.bundle import BUNDLE_META, BUNDLE_VERSION, read_metadata, write_metadata
+from agents.bundle import (
+    BUNDLE_META,
+    BUNDLE_VERSION,
+    read_metadata,
+    recorded_period,
+    write_metadata,
+)
 from agents.policy_input import (
     InputBinding,
     PolicyInput,
@@ -315,8 +321,7 @@ class RllibPolicy:
     @property
     def period(self) -> int | None:
         """RL period in plant steps recorded at training (None: scenario default)."""
-        value = self.train_config.get("period")
-        return None if value is None else int(value)
+        return recorded_period(self.train_config)
 
     @property
     def obs_dim(self) -> int:

@@ -26,7 +26,13 @@ from stable_baselines3.common.running_mean_std import RunningMeanStd
 from stable_baselines3.common.vec_env import VecEnv, VecNormalize
 
 from agents import registry
-from agents.bundle import BUNDLE_META, BUNDLE_VERSION, read_metadata, write_metadata
+from agents.bundle import (
+    BUNDLE_META,
+    BUNDLE_VERSION,
+    read_metadata,
+    recorded_period,
+    write_metadata,
+)
 from agents.policy_input import (
     InputBinding,
     PolicyInput,
@@ -254,8 +260,7 @@ class LearnedPolicy:
     @property
     def period(self) -> int | None:
         """RL period in plant steps recorded at training (None: scenario default)."""
-        value = self.train_config.get("period")
-        return None if value is None else int(value)
+        return recorded_period(self.train_config)
 
     # ---------------------------------------------------------------- save/load
     def save(self, path: str | Path, vecnormalize: VecNormalize | None = None) -> Path:
@@ -361,6 +366,7 @@ class LearnedPolicy:
         for key in ("train_config", "info"):
             if key in meta and not isinstance(meta[key], dict):
                 raise ValueError(f"{meta_path}: field {key!r} must be an object")
+        recorded_period(meta.get("train_config", {}))  # named error, before the zip
         if not model_path.exists():
             raise ValueError(f"{model_path}: missing (the bundle's network)")
         try:
@@ -369,6 +375,9 @@ class LearnedPolicy:
             raise ValueError(
                 f"{model_path}: unreadable model ({type(exc).__name__}: {exc})"
             ) from None
+        bad = [n for n, p in model.policy.named_parameters() if not p.isfinite().all()]
+        if bad:
+            raise ValueError(f"{model_path}: non-finite weights in {bad[:3]}")
         try:
             return cls(
                 model=model,

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from agents.bundle import recorded_period
 from agents.policy_input import (
     InputBinding,
     PolicyInput,
@@ -314,8 +315,7 @@ class TorchPolicy:
     @property
     def period(self) -> int | None:
         """RL period in plant steps recorded at training (None: scenario default)."""
-        value = self.train_config.get("period")
-        return None if value is None else int(value)
+        return recorded_period(self.train_config)
 
     def check(self, scenario: Scenario) -> None:
         """Raise ``ValueError`` unless the policy can act on ``scenario``."""

@@ -221,7 +221,8 @@ def test_decompose_runs_in_seed_chunks_with_the_same_result(monkeypatch):
     monkeypatch.setattr("agents.rollout.rollout", counting_rollout)
     monkeypatch.setattr(decompose, "neighbour_oracle_rollout", counting_oracle)
     parts = decompose.decompose("default", seeds=seeds, horizon=horizon, chunk_size=2)
-    assert batches and max(batches) == 2
+    assert batches
+    assert max(batches) == 2
     assert sum(batches) == len(seeds) * len(parts.rows)
     assert json.dumps(parts.to_dict()) == json.dumps(whole.to_dict())
 

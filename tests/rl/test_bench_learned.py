@@ -72,3 +72,58 @@ def test_shipped_default_models_run_with_another_agent_count(kind: str) -> None:
     assert np.isfinite(ro.y).all()
     with pytest.raises(ValueError, match="in-neighbours"):
         rollout_learned(policy, paper_types_scenario(6, fan_in=5), [0], horizon=10.2)
+
+
+def _no_simulation(*args, **kwargs):
+    raise AssertionError("a row was simulated before the bundle was checked")
+
+
+def test_a_bundle_that_cannot_face_the_scenario_is_refused_before_any_row(
+    monkeypatch,
+) -> None:
+    """A policy reading 4 in-neighbours on a scenario with 5 used to fail only
+    after every scripted row had run, with a message not naming --policy."""
+    monkeypatch.setattr("agents.rollout.rollout", _no_simulation)
+    monkeypatch.setattr("train.bench.execute.run_task", _no_simulation)
+    cfg = bench_settings.BenchConfig(
+        scenario=paper_types_scenario(6, fan_in=5),
+        controllers=("pid", "ppo"),
+        seeds=(100,),
+        horizon=1.0,
+        policies={"ppo": str(bundles.policy_path("default", "ppo"))},
+        progress=False,
+        figures=False,
+    )
+    with pytest.raises(bench_settings.BenchError, match="in-neighbours") as err:
+        pipeline.run(cfg)
+    assert err.value.option == "--policy"
+    assert "cannot act on scenario" in str(err.value)
+
+
+@pytest.mark.parametrize("period", ["x", 0, 2.5, True])
+def test_a_bad_recorded_period_is_refused_at_load_by_name(tmp_path, period) -> None:
+    import json
+    import shutil
+
+    bundle = tmp_path / "ppo"
+    shutil.copytree(bundles.policy_path("default", "ppo"), bundle)
+    meta = json.loads((bundle / "policy.json").read_text())
+    meta["train_config"]["period"] = period
+    (bundle / "policy.json").write_text(json.dumps(meta))
+    with pytest.raises(bench_settings.BenchError, match=r"train_config\.period"):
+        bundles.load_checked(bundle)
+
+
+def test_non_finite_network_weights_are_refused_at_load(tmp_path) -> None:
+    import shutil
+
+    import torch
+
+    bundle = tmp_path / "ppo"
+    shutil.copytree(bundles.policy_path("default", "ppo"), bundle)
+    policy = LearnedPolicy.load(bundle)
+    with torch.no_grad():
+        next(policy.model.policy.parameters()).view(-1)[0] = float("nan")
+    policy.model.save(bundle / "model.zip")
+    with pytest.raises(bench_settings.BenchError, match="non-finite weights"):
+        bundles.load_checked(bundle)

@@ -22,6 +22,7 @@ __all__ = [
     "MODELS_DIR",
     "available_learned",
     "bundle_digest",
+    "check_fits",
     "learned_bundle",
     "learned_row",
     "load_cached",
@@ -132,4 +133,24 @@ def learned_bundle(cfg: BenchConfig, kind: str, base: Scenario) -> tuple[str, st
         raise BenchError(
             f"{path} holds a {learned_row(pol)!r} policy, not {kind!r}", "--policy"
         )
+    check_fits(pol, path, cfg, base)
     return str(_bundle_dir(path).resolve()), digest
+
+
+def check_fits(pol: Any, path: str | Path, cfg: BenchConfig, base: Scenario) -> None:
+    """Refuse, before any row is simulated, a policy that cannot act on ``base``.
+
+    The checks the rollout would make first (agent kinds, in-neighbours it reads,
+    action size, the recorded RL period) run here, on the scenario the row will
+    run on, so a misfit bundle stops the run before the scripted rows, with a
+    :class:`BenchError` naming ``--policy`` and the bundle.
+    """
+    from agents.learned_rollout import eval_scenario
+
+    try:
+        scn = eval_scenario(base, cfg.horizon, cfg.x0_std, pol.period)
+        pol.check(scn)
+    except (TypeError, ValueError) as exc:
+        raise BenchError(
+            f"{path}: cannot act on scenario {base.name!r}: {exc}", "--policy"
+        ) from None
