@@ -127,3 +127,20 @@ def test_non_finite_network_weights_are_refused_at_load(tmp_path) -> None:
     policy.model.save(bundle / "model.zip")
     with pytest.raises(bench_settings.BenchError, match="non-finite weights"):
         bundles.load_checked(bundle)
+
+
+def test_a_residual_that_never_engages_is_refused_before_any_row(monkeypatch) -> None:
+    """A 2 s bench of a residual that engages at 10 s used to fail after every
+    scripted row had run (found running the backlash report block short)."""
+    monkeypatch.setattr("agents.rollout.rollout", _no_simulation)
+    monkeypatch.setattr("train.bench.execute.run_task", _no_simulation)
+    cfg = bench_settings.BenchConfig(
+        controllers=("pid", "ppo-residual"),
+        seeds=(100,),
+        horizon=2.0,
+        progress=False,
+        figures=False,
+    )
+    with pytest.raises(bench_settings.BenchError, match="engage_time") as err:
+        pipeline.run(cfg)
+    assert err.value.option == "--policy"

@@ -141,15 +141,20 @@ def check_fits(pol: Any, path: str | Path, cfg: BenchConfig, base: Scenario) -> 
     """Refuse, before any row is simulated, a policy that cannot act on ``base``.
 
     The checks the rollout would make first (agent kinds, in-neighbours it reads,
-    action size, the recorded RL period) run here, on the scenario the row will
+    action size, the recorded RL period, a residual's engage time against the
+    horizon: the rollout's stepper is built for one env, never stepped) run here, on the scenario the row will
     run on, so a misfit bundle stops the run before the scripted rows, with a
     :class:`BenchError` naming ``--policy`` and the bundle.
     """
-    from agents.learned_rollout import eval_scenario
+    from agents.learned_rollout import eval_scenario, learner_view, make_stepper
 
     try:
         scn = eval_scenario(base, cfg.horizon, cfg.x0_std, pol.period)
         pol.check(scn)
+        # what the rollout builds first (one env, nothing stepped): a residual's
+        # engage time against the horizon, the view's options, the input binding
+        stepper = make_stepper(pol.kind, scn, 1, pol.residual)
+        pol.bind(learner_view(stepper, getattr(pol, "options", None)))
     except (TypeError, ValueError) as exc:
         raise BenchError(
             f"{path}: cannot act on scenario {base.name!r}: {exc}", "--policy"

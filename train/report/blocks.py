@@ -68,6 +68,41 @@ BLOCKS: tuple[ReportBlock, ...] = (
     ReportBlock(
         "bench-default", ("bench", "--controllers", _DEFAULT_ROWS, "--decompose")
     ),
+    # transfer of the default bundles, unchanged, to 20 agents of the same types
+    ReportBlock(
+        "bench-large-20",
+        (
+            "bench",
+            "--scenario",
+            "large-20",
+            "--controllers",
+            "atcbaic,pid,ppo,ars",
+            "--policy",
+            "models/default/ppo",
+            "--policy",
+            "models/default/ars",
+        ),
+    ),
+    # the backlash study (docs/backlash.md): every shipped row of the scenario
+    ReportBlock(
+        "bench-backlash-unknown",
+        ("bench", "--scenario", "backlash-unknown", "--decompose"),
+    ),
+    ReportBlock(
+        "bench-backlash-wide-drift",
+        ("bench", "--scenario", "backlash-wide-drift", "--decompose"),
+    ),
+    ReportBlock(
+        "bench-backlash-mismatch",
+        (
+            "bench",
+            "--scenario",
+            "backlash-mismatch",
+            "--controllers",
+            "atcbaic,atcbaic-nocomp,atcbaic-adaptive-inverse,lk,dsc,pid,ppo,ppo-residual",
+            "--decompose",
+        ),
+    ),
 )
 
 
