@@ -26,6 +26,7 @@ import argparse
 import contextlib
 import importlib
 import json
+import shlex
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -266,6 +267,12 @@ def _add_speed(sub: SubParsers) -> None:
         "the rl extra; ~1 min per repeat, use --repeats 2)",
     )
     p.add_argument("--json", default=None, help="also write the results as JSON")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="also write DIR/results.md (the tables printed) and DIR/results.json, "
+        "committed as one run directory (what `masenv report` stores)",
+    )
     p.set_defaults(handler=_run_speed)
 
 
@@ -291,14 +298,29 @@ def _run_speed(args: argparse.Namespace) -> int:
         memory_steps=args.memory_steps,
         cases=cases,
     )
-    from train.common.outputs import check_file_target, write_file_atomic
+    from train.common.outputs import (
+        RunDirectory,
+        check_file_target,
+        check_target,
+        write_file_atomic,
+    )
 
     path = None if args.json is None else check_file_target(args.json, "--json")
+    out = None if args.out is None else check_target(args.out)
     result = run_speed(settings)
-    print(format_markdown(result))
+    text = format_markdown(result)
+    print(text)
+    data = json.dumps(result, indent=1) + "\n"
     if path is not None:
-        write_file_atomic(path, json.dumps(result, indent=1) + "\n")
+        write_file_atomic(path, data)
         print(f"\nwrote {path}")
+    if out is not None:
+        command = "masenv " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        with RunDirectory(out, "speed", command=command) as run_dir:
+            (run_dir.path / "results.md").write_text(text + "\n")
+            (run_dir.path / "results.json").write_text(data)
+            final = run_dir.commit()
+        print(f"\nresults in {final}")
     return 0
 
 

@@ -167,3 +167,26 @@ def test_memory_check_measures_steps_not_resets() -> None:
     assert mem["episodes_reset"] == 0
     assert mem["flat"]
     assert mem["tracemalloc_growth_kib"] < speed_registry.MEMORY_FLAT_BYTES / 1024
+
+
+def test_speed_out_directory_holds_what_was_printed(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--out DIR`` (what ``masenv report`` stores for a speed block): the
+    printed tables as results.md, the results as JSON, one committed directory."""
+    out = tmp_path / "speed"
+    args = ["speed", "--repeats", "1", "--seconds", "0.05", "--memory-steps", "0"]
+    assert main([*args, "--cases", "floor", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    text = (out / "results.md").read_text()
+    assert text.strip() in printed
+    assert "| case | env-steps/s (median) |" in text
+    assert list(json.loads((out / "results.json").read_text())["cases"]) == ["floor"]
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+
+
+def test_speed_out_is_checked_before_the_run(tmp_path: Path) -> None:
+    taken = tmp_path / "taken"
+    taken.write_text("a file, not a run directory")
+    assert main(["speed", "--cases", "floor", "--out", str(taken)]) == 2
+    assert taken.read_text() == "a file, not a run directory"
