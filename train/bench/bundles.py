@@ -142,9 +142,10 @@ def check_fits(pol: Any, path: str | Path, cfg: BenchConfig, base: Scenario) -> 
 
     The checks the rollout would make first (agent kinds, in-neighbours it reads,
     action size, the recorded RL period, a residual's engage time against the
-    horizon: the rollout's stepper is built for one env, never stepped) run here, on the scenario the row will
-    run on, so a misfit bundle stops the run before the scripted rows, with a
-    :class:`BenchError` naming ``--policy`` and the bundle.
+    horizon: the rollout's stepper is built for one env, never stepped) run here,
+    on the scenario the row will run on, so a misfit bundle stops the run before
+    the scripted rows, with a :class:`BenchError` naming ``--policy`` and the
+    bundle.
     """
     from agents.learned_rollout import eval_scenario, learner_view, make_stepper
 
