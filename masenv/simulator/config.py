@@ -262,7 +262,11 @@ class LeaderConfig:
     * ``step``: smooth (quintic) step of height ``amplitudes[0]`` from ``t0`` over
       ``rise_time``;
     * ``ramp``: smooth ramp of slope ``slope`` starting at ``t0`` (the integral of
-      the smooth step, blended over ``rise_time``).
+      the smooth step, blended over ``rise_time``);
+    * ``steps``: a train of smooth steps, up by ``amplitudes[0]`` and back down,
+      one every half period ``pi / freqs[0]`` from ``t0`` (a square wave whose
+      edges are the quintic step over ``rise_time``; ``freqs[0] > 0`` and
+      ``rise_time <= pi / freqs[0]``).
 
     Ranges: amplitudes and offset within MAX_MAGNITUDE (1..64 components), freqs in
     FREQ, ``t0`` in TIME, ``rise_time`` in [DT_RANGE[0], MAX_TIME] (and at least one
@@ -297,6 +301,17 @@ class LeaderConfig:
         _set_real(self, o, "t0", TIME)
         _set_real(self, o, "rise_time", Range(DT_RANGE[0], MAX_TIME, unit="s"))
         _set_real(self, o, "slope", Range(-MAX_SLOPE, MAX_SLOPE))
+        if self.kind == "steps":
+            if freqs[0] <= 0.0:
+                raise _fail(o, "freqs", f"steps need freqs[0] > 0, got {freqs[0]!r}")
+            half = math.pi / freqs[0]
+            if self.rise_time > half:
+                raise _fail(
+                    o,
+                    "rise_time",
+                    f"steps need rise_time <= pi / freqs[0] = {half:g} s (one edge "
+                    f"per half period), got {self.rise_time!r}",
+                )
 
     def active_freqs(self) -> tuple[float, ...]:
         """Frequencies the reference actually uses (sine: the first only)."""
@@ -304,6 +319,8 @@ class LeaderConfig:
             return self.freqs[:1]
         if self.kind == "multisine":
             return self.freqs
+        if self.kind == "steps":  # the train's fundamental
+            return self.freqs[:1]
         return ()
 
 
@@ -563,7 +580,7 @@ class Scenario:
                     f"{w:g} rad/s is at or above the Nyquist frequency pi / sim.dt = "
                     f"{nyquist:g} rad/s of the plant step",
                 )
-        if lead.kind in ("step", "ramp") and lead.rise_time < sim.dt:
+        if lead.kind in ("step", "ramp", "steps") and lead.rise_time < sim.dt:
             raise _fail(
                 o,
                 "leader.rise_time",

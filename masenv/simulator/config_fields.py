@@ -33,7 +33,7 @@ TERM_KINDS: tuple[str, ...] = (
 #: Actuator nonlinearities between the command u_j and the actuator output w(u_j).
 ACTUATOR_KINDS: tuple[str, ...] = ("none", "backlash", "pi", "hysteresis")
 #: Leader reference families.
-LEADER_KINDS: tuple[str, ...] = ("sine", "multisine", "step", "ramp")
+LEADER_KINDS: tuple[str, ...] = ("sine", "multisine", "step", "ramp", "steps")
 #: Communication (packet delivery) models, docs/model.md §5.2.
 COMM_MODELS: tuple[str, ...] = ("none", "uniform", "jitter", "markov")
 #: Agent types used for the one-hot feature in observations (default scenario, 2.2).

@@ -21,6 +21,8 @@ code           symbol                        meaning                            
 ``tau``        :math:`\tau`                  (t - t0) / rise, clipped to [0, 1]    ()
 ``s``          :math:`s(\tau)`               quintic smooth-step profile           ()
 ``S``          :math:`S(\tau)`               :math:`\int_0^\tau s`                 ()
+``half``       :math:`h`                     half period of a step train (s)       ()
+``k``          :math:`k`                     index of the current edge             ()
 =============  ============================  ====================================  =====
 
 The smooth step is the minimum-jerk quintic
@@ -30,8 +32,11 @@ The smooth step is the minimum-jerk quintic
     s(\tau) = 10\tau^3 - 15\tau^4 + 6\tau^5, \qquad
     s'(\tau) = 30\tau^2(1-\tau)^2, \qquad s''(\tau) = 60\tau(1-\tau)(1-2\tau),
 
-with :math:`s(0)=0`, :math:`s(1)=1` and :math:`s'=s''=0` at both ends, so the step
-and the ramp are :math:`C^2`.
+with :math:`s(0)=0`, :math:`s(1)=1` and :math:`s'=s''=0` at both ends, so the step,
+the ramp and the step train are :math:`C^2`. The step train (``steps``) has one edge
+every half period :math:`h = \pi/\omega_0` from :math:`t_0`; edge :math:`k` starts
+at :math:`t_0 + k h` and rises (even :math:`k`) or falls (odd :math:`k`) by
+:math:`A_0`, so between edges the output rests at :math:`c` or :math:`c + A_0`.
 
 References
 ----------
@@ -57,6 +62,7 @@ __all__ = [
     "KIND_RAMP",
     "KIND_SINE",
     "KIND_STEP",
+    "KIND_STEPS",
     "LeaderParams",
     "leader_eval",
     "leader_params",
@@ -69,6 +75,7 @@ KIND_SINE = LEADER_KINDS.index("sine")
 KIND_MULTISINE = LEADER_KINDS.index("multisine")
 KIND_STEP = LEADER_KINDS.index("step")
 KIND_RAMP = LEADER_KINDS.index("ramp")
+KIND_STEPS = LEADER_KINDS.index("steps")
 
 # Coefficients of s(tau) = C3 tau^3 + C4 tau^4 + C5 tau^5 (minimum-jerk quintic).
 _C3 = 10.0
@@ -103,6 +110,34 @@ def _prod(a: float, b: float) -> float:
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _steps_eval(
+    height: float, omega: float, offset: float, t0: float, rise: float, t: float
+) -> tuple[float, float, float]:
+    """The step train: edge k = floor((t - t0) / half) up (even) or down (odd).
+
+    ``omega > 0`` and ``0 < rise <= pi / omega`` (checked by the configuration).
+    """
+    elapsed = t - t0
+    if not elapsed > 0.0:  # before the first edge (and t = nan): the rest level
+        return min(max(offset, -_BIG), _BIG), 0.0, 0.0
+    half = math.pi / omega
+    k = np.floor(elapsed / half)  # a float (math.floor gives an int in numba)
+    if not math.isfinite(k):  # beyond every representable edge: hold the level
+        return min(max(offset, -_BIG), _BIG), 0.0, 0.0
+    tau = min(max((elapsed - k * half) / rise, 0.0), 1.0)
+    sq = tau * tau
+    s = sq * tau * (_C3 + tau * (_C4 + tau * _C5))
+    ds = sq * (3.0 * _C3 + tau * (4.0 * _C4 + tau * 5.0 * _C5))
+    dds = tau * (6.0 * _C3 + tau * (12.0 * _C4 + tau * 20.0 * _C5))
+    sign = 1.0
+    if k - 2.0 * np.floor(0.5 * k) != 0.0:  # odd k: a falling edge
+        s = 1.0 - s
+        sign = -1.0
+    y = min(max(offset + _prod(height, s), -_BIG), _BIG)
+    return y, _prod(sign * height, ds / rise), _prod(sign * height, dds / rise / rise)
+
+
+@numba.njit(cache=True, error_model="numpy")
 def leader_eval(
     kind: int,
     amps: FloatArray,
@@ -129,9 +164,17 @@ def leader_eval(
         \text{ramp:}\quad y_r = c + m_r T_r S(\tau'), \quad
         \dot y_r = m_r\, s(\tau), \quad \ddot y_r = m_r s'(\tau) / T_r
 
+        \text{steps:}\quad y_r = c + A_0 \sigma_k(\tau_k), \quad
+        \dot y_r = \pm A_0 s'(\tau_k) / T_r, \quad
+        \ddot y_r = \pm A_0 s''(\tau_k) / T_r^2
+
     with :math:`\tau' = (t - t_0)/T_r`, :math:`\tau = \mathrm{clip}(\tau', 0, 1)`,
     :math:`S(\tau') = \int_0^{\tau} s + \max(\tau' - 1, 0)` and
-    :math:`S(1) = 1/2`. The ``sine`` kind uses only the first component.
+    :math:`S(1) = 1/2`. For ``steps``, :math:`k = \lfloor (t - t_0)/h \rfloor`
+    with :math:`h = \pi/\omega_0`, :math:`\tau_k = \mathrm{clip}((t - t_0 - k h)
+    / T_r, 0, 1)`, :math:`\sigma_k = s` and the sign + for even :math:`k`,
+    :math:`\sigma_k = 1 - s` and the sign - for odd :math:`k`; before :math:`t_0`
+    the output is :math:`c`. The ``sine`` kind uses only the first component.
 
     Parameters
     ----------
@@ -165,6 +208,8 @@ def leader_eval(
             yd += min(max(_prod(_prod(a, w), cs), -scale), scale)
             ydd -= min(max(_prod(_prod(_prod(a, w), w), sn), -scale), scale)
         return min(max(offset + y, -_BIG), _BIG), yd, ydd
+    if kind == KIND_STEPS:
+        return _steps_eval(amps[0], freqs[0], offset, t0, rise, t)
     # rise > 0: (t - t0) / rise is finite or +-inf, and tau is clipped to [0, 1]
     tau_raw = (t - t0) / rise
     tau = min(max(tau_raw, 0.0), 1.0)
@@ -278,8 +323,8 @@ def reference_freqs(cfg: LeaderConfig) -> tuple[float, ...] | None:
     tuple of float or None
         ``(freqs[0],)`` for ``sine``; every component frequency for ``multisine``,
         in configuration order, skipping components with zero amplitude or zero
-        frequency (they are constants); ``None`` for ``step``/``ramp`` or when no
-        component oscillates.
+        frequency (they are constants); ``None`` for ``step``/``ramp``/``steps``
+        (not sinusoidal) or when no component oscillates.
     """
     if cfg.kind == "sine":
         comps = list(zip(cfg.amplitudes[:1], cfg.freqs[:1], strict=True))

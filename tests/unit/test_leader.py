@@ -22,6 +22,8 @@ RISE = 2.0
 HEIGHT = 0.8
 SLOPE = 0.3
 OFFSET = 0.25
+#: Half period of the step train (s): one edge every HALF seconds.
+HALF = 2.5
 
 CONFIGS = {
     "sine": LeaderConfig(
@@ -46,7 +48,18 @@ CONFIGS = {
     "ramp": LeaderConfig(
         kind="ramp", offset=OFFSET, t0=T0, rise_time=RISE, slope=SLOPE
     ),
+    "steps": LeaderConfig(
+        kind="steps",
+        amplitudes=(HEIGHT,),
+        freqs=(math.pi / HALF,),
+        phases=(0.0,),
+        offset=OFFSET,
+        t0=T0,
+        rise_time=RISE,
+    ),
 }
+#: Edges of the step train on TIMES: starts at T0 + k HALF, ends RISE later.
+STEPS_JUNCTIONS = tuple(T0 + k * HALF + d for k in range(3) for d in (0.0, RISE))
 # Grid covering before, during and after the blend (and both junctions).
 TIMES = np.linspace(0.0, 8.0, 401)
 FD_STEP = 1e-5
@@ -103,9 +116,10 @@ def test_derivatives_match_finite_differences(kind: str) -> None:
     # The third derivative of a step/ramp jumps at t0 and t0 + rise, where the
     # central difference of yd is only first-order accurate: error <= h |jump| / 2.
     near = np.zeros_like(TIMES, dtype=bool)
-    if kind in ("step", "ramp"):
-        for junction in (T0, T0 + RISE):
-            near |= np.abs(TIMES - junction) < 2 * FD_STEP
+    junctions = {"step": (T0, T0 + RISE), "ramp": (T0, T0 + RISE)}
+    junctions["steps"] = STEPS_JUNCTIONS
+    for junction in junctions.get(kind, ()):
+        near |= np.abs(TIMES - junction) < 2 * FD_STEP
     tol = np.where(near, JUNCTION_TOL * FD_STEP, FD_TOL)
     fd = (yd_p - yd_m) / (2 * FD_STEP)
     assert np.all(np.abs(fd - ydd) <= tol)
@@ -124,6 +138,8 @@ def _closed_form(cfg: LeaderConfig, t: np.ndarray) -> tuple[np.ndarray, ...]:
             (a * w * np.cos(arg)).sum(0),
             -(a * w * w * np.sin(arg)).sum(0),
         )
+    if cfg.kind == "steps":
+        return _steps_closed_form(cfg, t)
     raw = (t - cfg.t0) / cfg.rise_time
     tau = np.clip(raw, 0.0, 1.0)
     s = 10 * tau**3 - 15 * tau**4 + 6 * tau**5
@@ -136,6 +152,22 @@ def _closed_form(cfg: LeaderConfig, t: np.ndarray) -> tuple[np.ndarray, ...]:
     integral = 2.5 * tau**4 - 3 * tau**5 + tau**6 + np.maximum(raw - 1.0, 0.0)
     m = cfg.slope
     return cfg.offset + m * rise * integral, m * s, m * ds / rise
+
+
+def _steps_closed_form(cfg: LeaderConfig, t: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The step train as a sum of alternating smooth steps (numpy only)."""
+    half = math.pi / cfg.freqs[0]
+    h, rise = cfg.amplitudes[0], cfg.rise_time
+    y = np.full_like(t, cfg.offset)
+    yd = np.zeros_like(t)
+    ydd = np.zeros_like(t)
+    for k in range(int(np.ceil((t.max() - cfg.t0) / half)) + 1):
+        tau = np.clip((t - cfg.t0 - k * half) / rise, 0.0, 1.0)
+        sign = 1.0 if k % 2 == 0 else -1.0
+        y += sign * h * (10 * tau**3 - 15 * tau**4 + 6 * tau**5)
+        yd += sign * h * 30 * tau**2 * (1 - tau) ** 2 / rise
+        ydd += sign * h * 60 * tau * (1 - tau) * (1 - 2 * tau) / rise**2
+    return y, yd, ydd
 
 
 @pytest.mark.parametrize("kind", LEADER_KINDS)
@@ -226,3 +258,35 @@ def test_reference_freqs() -> None:
         kind="multisine", amplitudes=(0.0, 1.0), freqs=(1.0, 0.0), phases=(0.0, 0.0)
     )
     assert reference_freqs(flat) is None
+
+
+@pytest.mark.parametrize("junction", STEPS_JUNCTIONS)
+def test_steps_c2_at_edges(junction: float) -> None:
+    cfg = CONFIGS["steps"]
+    for delta in (1e-4, 1e-6, 1e-8):
+        lo = np.array(_eval(cfg, junction - delta))
+        hi = np.array(_eval(cfg, junction + delta))
+        assert np.all(np.abs(hi - lo) <= 100.0 * delta)
+
+
+def test_steps_rest_levels() -> None:
+    """Between edges the train rests at offset + height (after a rise) or offset."""
+    cfg = CONFIGS["steps"]
+    high = np.linspace(T0 + RISE, T0 + HALF, 20)  # after edge 0, before edge 1
+    low = np.linspace(T0 + HALF + RISE, T0 + 2 * HALF, 20)
+    before = np.linspace(0.0, T0, 20)
+    for grid, level in ((high, OFFSET + HEIGHT), (low, OFFSET), (before, OFFSET)):
+        y, yd, ydd = reference(cfg, grid)
+        np.testing.assert_allclose(y, level, rtol=0, atol=1e-15)
+        assert np.all(yd == 0.0)
+        assert np.all(ydd == 0.0)
+
+
+@pytest.mark.parametrize(
+    ("changes", "field"),
+    [({"freqs": (0.0,)}, "freqs"), ({"rise_time": 3.0}, "rise_time")],
+)
+def test_steps_config_refused(changes: dict[str, object], field: str) -> None:
+    """No frequency, or an edge longer than the half period: refused by name."""
+    with pytest.raises(ValueError, match=field):
+        dataclasses.replace(CONFIGS["steps"], **changes)
