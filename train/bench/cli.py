@@ -92,6 +92,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-figures", action="store_true")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument(
+        "--suite",
+        default=None,
+        metavar="NAME",
+        help="run every row on every condition of a suite (heldout: other leaders, "
+        "noise, link delays, worn backlash, large and random graphs; "
+        "train/bench/suites.py), learned rows without retraining",
+    )
+    parser.add_argument(
         "--write-golden",
         action="store_true",
         help="regenerate tests/regression/golden_metrics.json",
@@ -170,6 +178,13 @@ def cli(args: argparse.Namespace) -> int:
         write_golden()
         print(f"wrote {GOLDEN_PATH}")
         return 0
+    if args.suite is not None:
+        from train.bench.suite_command import run_suite_command
+
+        seeds = seeds_from_args(args)
+        return run_suite_command(
+            args, seeds, policy_args(args.policy), _option_args(args.set)
+        )
     cfg = config_from_args(args)  # OptionError: one line via train.cli.main
     tasks = plan(cfg)
     figures = cfg.figures

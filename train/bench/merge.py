@@ -20,8 +20,9 @@ from train.bench.planning import plan
 from train.bench.scoring import bench_scenario, metric_names
 from train.bench.settings import BenchConfig
 from train.bench.tasks import BenchTask, TaskResult
+from train.bench.tuning_info import tuning_info
 
-__all__ = ["claims", "figure_traces", "merge"]
+__all__ = ["claims", "figure_traces", "machine_text", "merge"]
 
 
 def _stats(values: np.ndarray) -> dict[str, Any]:
@@ -85,9 +86,11 @@ def merge(cfg: BenchConfig, results: Iterable[TaskResult]) -> dict[str, Any]:
         rows = [r for r in ordered if r.controller == name]
         per[name] = {m: np.concatenate([r.metrics[m] for r in rows]) for m in names}
         diverged = np.concatenate([r.diverged for r in rows])
+        first = next(t for t in tasks if t.controller == name)
         doc["controllers"][name] = {
             "diverged": int(diverged.sum()),
             "wall_s": float(sum(r.wall_s for r in rows)),
+            "tuning": tuning_info(name, first.policy, first.options),
             "agents": {
                 a: {m: _stats(per[name][m][:, j]) for m in names}
                 for j, a in enumerate(agents)
@@ -96,7 +99,7 @@ def merge(cfg: BenchConfig, results: Iterable[TaskResult]) -> dict[str, Any]:
     doc["claims"] = claims(per)
     doc["tasks"] = [t.task_id for t in tasks]
     doc["chunk_size"] = cfg.chunk_size
-    doc["machine"] = _machine()
+    doc["machine"] = machine_text()
     doc["command"] = cfg.command
     return doc
 
@@ -148,7 +151,7 @@ def claims(per: dict[str, dict[str, np.ndarray]]) -> dict[str, float]:
     return out
 
 
-def _machine() -> str:
+def machine_text() -> str:
     """Short machine description for the README footnote."""
     import os
 

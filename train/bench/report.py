@@ -19,6 +19,7 @@ import numpy as np
 from agents.rollout import Rollout
 from train.bench.bundles import LEARNED
 from train.bench.decompose import markdown as decomposition_markdown
+from train.bench.tuning_info import tuning_cell
 from train.common.outputs import RunDirectory, figures_skip_reason
 
 __all__ = [
@@ -72,17 +73,21 @@ def markdown_table(doc: dict[str, Any]) -> str:
     head = (
         "| controller | metric | "
         + " | ".join(doc["agents"][a] for a in agents)
-        + " | diverged |"
+        + " | diverged | tuning |"
     )
-    lines = [head, "|" + "---|" * (len(agents) + 3)]
+    lines = [head, "|" + "---|" * (len(agents) + 4)]
     for name, res in doc["controllers"].items():
-        for key, scale, label in _table_rows(doc):
+        for k, (key, scale, label) in enumerate(_table_rows(doc)):
             cells = []
             for a in agents:
                 st = res["agents"][a][key]
                 cells.append(f"{st['mean'] * scale:.2f} ± {st['std'] * scale:.2f}")
+            # the budget once per row (a document from before budgets: blank)
+            tuning = tuning_cell(res["tuning"]) if k == 0 and "tuning" in res else ""
             lines.append(
-                f"| {name} | {label} | " + " | ".join(cells) + f" | {res['diverged']} |"
+                f"| {name} | {label} | "
+                + " | ".join(cells)
+                + f" | {res['diverged']} | {tuning} |"
             )
     return "\n".join(lines)
 

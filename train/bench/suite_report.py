@@ -1,0 +1,123 @@
+"""What a suite run writes: ``results.json``, ``results.md`` and one figure.
+
+The table has one line per condition and one column per row; a cell is
+``team RMS / worst-agent RMS (mm), TV(u)``, with the divergences when there are
+any, or ``n/a: <reason>`` for a bundle that cannot act on the condition. The last
+line holds every row's tuning method and budget. Everything is written into a
+staging directory that replaces ``--out`` only when complete
+(:class:`train.common.outputs.RunDirectory`), like the bench.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from train.bench.report import strict_json
+from train.bench.suites import get_suite
+from train.bench.tuning_info import tuning_cell
+from train.common.outputs import RunDirectory, figures_skip_reason
+
+__all__ = ["FIGURE", "cell", "markdown", "write", "write_figure"]
+
+#: File name of the suite's figure.
+FIGURE = "heldout.png"
+#: Metres to millimetres.
+_MM = 1e3
+
+
+def cell(rec: Mapping[str, Any], seeds: int) -> str:
+    """One table cell: ``team / worst mm, TV`` (+ divergences), or ``n/a``."""
+    if rec["status"] != "ok":
+        return f"n/a: {rec['reason']}"
+    div = rec["diverged"]
+    if rec["team_rms"] is None:
+        return f"diverged {div}/{seeds}"
+    text = (
+        f"{rec['team_rms'] * _MM:.1f} / {rec['worst_agent_rms'] * _MM:.1f}, "
+        f"TV {rec['tv']:.1f}"
+    )
+    return text + (f", **diverged {div}/{seeds}**" if div else "")
+
+
+def markdown(doc: Mapping[str, Any]) -> str:
+    """The suite's table, its legend and the command that made it."""
+    rows = list(doc["rows"])
+    seeds = len(doc["seeds"])
+    lines = [
+        "| condition | " + " | ".join(rows) + " |",
+        "|" + "---|" * (len(rows) + 1),
+    ]
+    for cond in doc["conditions"]:
+        cells = [cell(cond["rows"][r], seeds) for r in rows]
+        lines.append(f"| {cond['name']} | " + " | ".join(cells) + " |")
+    lines.append(
+        "| tuning | " + " | ".join(tuning_cell(doc["tuning"][r]) for r in rows) + " |"
+    )
+    window = doc.get("window") or ("?", "?")
+    legend = [
+        "",
+        f"Cells: team RMS / worst-agent RMS (mm), mean TV(u) over agents; seeds "
+        f"{doc['seeds'][0]}-{doc['seeds'][-1]}, {doc['horizon']:g} s, window "
+        f"[{window[0]:g}, {window[1]:g}] s. Learned rows run the bundles trained on "
+        f"`{doc['trained_on']}`, not retrained. Conditions:",
+        "",
+    ]
+    legend += [f"- `{c['name']}`: {c['description']}" for c in doc["conditions"]]
+    return "\n".join(lines + legend) + "\n"
+
+
+def write_figure(doc: Mapping[str, Any], path: Path, run_id: str = "") -> Path:
+    """Grouped bars of team RMS per condition (log scale), worst agent as a tick.
+
+    Bars are left out where a row is n/a or diverged on every seed.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rows = list(doc["rows"])
+    conds = doc["conditions"]
+    fig, ax = plt.subplots(figsize=(max(9.0, 1.1 * len(conds)), 4.5))
+    width = 0.8 / max(len(rows), 1)
+    x = np.arange(len(conds))
+    for i, row in enumerate(rows):
+        team, worst = [], []
+        for c in conds:
+            rec = c["rows"][row]
+            ok = rec["status"] == "ok" and rec["team_rms"] is not None
+            team.append(_MM * rec["team_rms"] if ok else np.nan)
+            worst.append(_MM * rec["worst_agent_rms"] if ok else np.nan)
+        pos = x + (i - (len(rows) - 1) / 2) * width
+        bars = ax.bar(pos, team, width, label=row)
+        ax.plot(pos, worst, "_", color=bars.patches[0].get_facecolor(), ms=8, mew=2)
+    ax.set_xticks(x, [c["name"] for c in conds], rotation=30, ha="right")
+    ax.set_yscale("log")
+    ax.set_ylabel("team RMS (bars), worst agent (ticks), mm")
+    ax.set_title(f"suite {doc['suite']}: learned rows trained on {doc['trained_on']}")
+    ax.legend(fontsize=7, ncol=min(len(rows), 5))
+    fig.tight_layout()
+    meta = {"masenv-run": run_id} if run_id else None
+    fig.savefig(path, dpi=100, metadata=meta)
+    plt.close(fig)
+    return path
+
+
+def write(doc: Mapping[str, Any], out: str | Path, *, figures: bool = True) -> Path:
+    """Write ``results.json`` (strict JSON), ``results.md`` and the figure."""
+    get_suite(str(doc["suite"]))
+    with RunDirectory(out, "bench", command=str(doc.get("command", ""))) as run_dir:
+        full = {**doc, "run_id": run_dir.run_id}
+        stage = run_dir.path
+        (stage / "results.json").write_text(
+            json.dumps(strict_json(full), indent=1, allow_nan=False)
+        )
+        (stage / "results.md").write_text(markdown(full))
+        if figures and figures_skip_reason() is None:
+            write_figure(full, stage / FIGURE, run_dir.run_id)
+        return run_dir.commit()
