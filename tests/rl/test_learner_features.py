@@ -138,3 +138,23 @@ def test_old_feature_order_and_bundle_defaults_are_unchanged() -> None:
     old = LearnerOptions.from_dict({"features": ["xi", "y_rate"], "rate_tau": 0.05})
     assert old.inverse_dead_band == 1e-4
     assert LearnerOptions.from_dict(old.to_dict()) == old
+
+
+def test_every_new_learner_inverse_uses_atcbaic_dead_band() -> None:
+    """``masenv train`` (SB3 and the torch engine) and ARS run the identified
+    inverse with ATCBAIC's band; only bundles without the field keep 1e-4."""
+    from controllers.atcbaic.params import AtcbaicParams
+    from controllers.inverse import SHARED_EPS_INV
+    from train.learn.ars import ArsConfig
+    from train.learn.batched_ppo import DEFAULT_OPTIONS
+    from train.learn.config import TrainConfig, replace_dotted
+
+    band = AtcbaicParams().eps_inv
+    assert band == SHARED_EPS_INV
+    cfg = TrainConfig(kind="ppo")
+    cfg = replace_dotted(cfg, [("env.actuator_inverse", True)])
+    assert cfg.options.actuator_inverse
+    assert cfg.options.inverse_dead_band == band
+    assert DEFAULT_OPTIONS.actuator_inverse
+    assert DEFAULT_OPTIONS.inverse_dead_band == band
+    assert ArsConfig().learner_options().inverse_dead_band == band

@@ -29,6 +29,7 @@ from agents import registry
 from agents.policy_input import DEFAULT_MAX_NEIGHBOURS
 from agents.residual import ResidualConfig
 from agents.rollout import BENCH_X0_STD
+from controllers.inverse import SHARED_EPS_INV
 from masenv import scenarios
 from masenv.clients.learner_view import LearnerOptions
 from train.common.overrides import parse_value, split_assignment
@@ -56,9 +57,14 @@ TEST_SEEDS: tuple[int, ...] = (0, 1, 2, 3, 4)
 #: the local consensus error with the filtered rates of xi, of the own output and
 #: of each received neighbour output. The learner ablation (docs/rl-experiments.md)
 #: shows the raw env view (+-50 commands, outputs only) does not learn. Residuals
-#: act on the raw env (their base controller's command).
+#: act on the raw env (their base controller's command). With
+#: ``actuator_inverse`` on, the inverse's direction dead band is ATCBAIC's
+#: (``controllers.inverse.SHARED_EPS_INV``), the one band of every row that runs
+#: the identified inverse; bundles trained before that field load with theirs.
 LEARNER_PRESET = LearnerOptions(
-    command_scale=2.0, features=("xi", "xi_rate", "y_rate", "nb_rate")
+    command_scale=2.0,
+    features=("xi", "xi_rate", "y_rate", "nb_rate"),
+    inverse_dead_band=SHARED_EPS_INV,
 )
 #: Model-selection rules (see ``TrainConfig.select``).
 SELECT_KINDS: tuple[str, ...] = registry.SELECT_RULES
