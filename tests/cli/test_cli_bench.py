@@ -316,3 +316,23 @@ def test_results_json_is_strict_json_when_a_row_has_nan(tmp_path: Path) -> None:
     assert written["follower_0"]["rms"]["mean"] is None
     assert written["follower_1"]["rms"]["per_seed"][0] is None
     assert written["follower_2"]["rms"]["mean"] == agents["follower_2"]["rms"]["mean"]
+
+
+def test_every_row_carries_its_tuning_budget(bench_run: tuple[Path, str]) -> None:
+    """results.json: a tuning record per row; the printed table: a tuning column."""
+    from train.bench.tuning_info import NOT_RECORDED, SPECIFICATION, TUNING_FIELDS
+
+    out, printed = bench_run
+    doc = _doc(out)
+    spec = doc["controllers"]["atcbaic"]["tuning"]
+    assert list(spec) == list(TUNING_FIELDS)
+    assert spec["method"] == SPECIFICATION
+    assert spec["budget_env_s"] == 0
+    hand = doc["controllers"]["pid"]["tuning"]  # --set pid.backlash_compensation
+    assert "--set" in hand["method"]
+    assert hand["budget_env_s"] == NOT_RECORDED
+    head = printed.splitlines()[0]
+    assert head.rstrip().endswith("| diverged | tuning |")
+    first = [ln for ln in printed.splitlines() if ln.startswith("| atcbaic | RMS")]
+    assert first
+    assert first[0].rstrip().endswith(f"| {SPECIFICATION}, 0 env-s |")

@@ -44,6 +44,13 @@ def cell(rec: Mapping[str, Any], seeds: int) -> str:
     return text + (f", **diverged {div}/{seeds}**" if div else "")
 
 
+def _seeds_text(seeds: list[int]) -> str:
+    """``0-4`` for a run of consecutive seeds, else ``1, 3, 7``."""
+    if len(seeds) > 1 and seeds == list(range(seeds[0], seeds[0] + len(seeds))):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ", ".join(str(s) for s in seeds)
+
+
 def markdown(doc: Mapping[str, Any]) -> str:
     """The suite's table, its legend and the command that made it."""
     rows = list(doc["rows"])
@@ -62,7 +69,7 @@ def markdown(doc: Mapping[str, Any]) -> str:
     legend = [
         "",
         f"Cells: team RMS / worst-agent RMS (mm), mean TV(u) over agents; seeds "
-        f"{doc['seeds'][0]}-{doc['seeds'][-1]}, {doc['horizon']:g} s, window "
+        f"{_seeds_text(doc['seeds'])}, {doc['horizon']:g} s, window "
         f"[{window[0]:g}, {window[1]:g}] s. Learned rows run the bundles trained on "
         f"`{doc['trained_on']}`, not retrained. Conditions:",
         "",

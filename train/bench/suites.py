@@ -44,7 +44,7 @@ NOISE_STD = 1e-3
 #: Seed of the ``random-8`` scenario: the first seed from 0 whose draw of
 #: ``random_scenario(8, seed, pinned=2, cycles=1)`` has its cycle through a pinned
 #: follower and holds all three agent kinds (tests/cli/test_suite.py checks both).
-RANDOM8_SEED = 16
+RANDOM8_SEED = 3
 #: Pinned followers, cycles and in-degree bound of the ``random-8`` graph.
 RANDOM8_PINNED = 2
 RANDOM8_CYCLES = 1

@@ -108,12 +108,17 @@ def bundle_tuning(bundle: str | Path, row: str = "") -> dict[str, Any]:
             )
         return _record(**{k: given[k] for k in TUNING_FIELDS if k in given})
     engine = str(meta.get("engine", "sb3"))
-    info = meta.get("info") if isinstance(meta.get("info"), Mapping) else {}
-    train = meta.get("train_config")
-    train = train if isinstance(train, Mapping) else {}
+    info = _section(meta, "info")
+    train = _section(meta, "train_config")
     if engine == "linear":
         return _linear(meta, info, train)
     return _steps_run(root, engine, info, train)
+
+
+def _section(meta: Mapping[str, Any], key: str) -> Mapping[str, Any]:
+    """``meta[key]`` if it is a JSON object, else an empty one."""
+    value = meta.get(key)
+    return value if isinstance(value, Mapping) else {}
 
 
 def _dt(meta: Mapping[str, Any]) -> float | None:
@@ -135,8 +140,7 @@ def _linear(
     meta: Mapping[str, Any], info: Mapping[str, Any], train: Mapping[str, Any]
 ) -> dict[str, Any]:
     """An ARS bundle: env-steps and CPU time to its selected checkpoint."""
-    val = info.get("validation")
-    val = val if isinstance(val, Mapping) else {}
+    val = _section(info, "validation")
     fields: dict[str, Any] = {"method": "ARS (linear policy), best validation"}
     steps = val.get("env_steps")
     period, dt, size = meta.get("period"), _dt(meta), _size(meta)
