@@ -78,36 +78,47 @@ def markdown(doc: Mapping[str, Any]) -> str:
     return "\n".join(lines + legend) + "\n"
 
 
-def write_figure(doc: Mapping[str, Any], path: Path, run_id: str = "") -> Path:
-    """Grouped bars of team RMS per condition (log scale), worst agent as a tick.
+def _panel(ax: Any, doc: Mapping[str, Any], key: str, tick: str | None) -> None:
+    """Grouped bars of ``key`` per condition and row (ticks: ``tick``), log scale.
 
     Bars are left out where a row is n/a or diverged on every seed.
     """
+    rows = list(doc["rows"])
+    conds = doc["conditions"]
+    width = 0.8 / max(len(rows), 1)
+    x = np.arange(len(conds))
+    scale = _MM if key.endswith("rms") else 1.0
+    for i, row in enumerate(rows):
+        bars, ticks = [], []
+        for c in conds:
+            rec = c["rows"][row]
+            ok = rec["status"] == "ok" and rec[key] is not None
+            bars.append(scale * rec[key] if ok else np.nan)
+            ticks.append(scale * rec[tick] if ok and tick else np.nan)
+        pos = x + (i - (len(rows) - 1) / 2) * width
+        drawn = ax.bar(pos, bars, width, label=row)
+        if tick is not None:
+            colour = drawn.patches[0].get_facecolor()
+            ax.plot(pos, ticks, "_", color=colour, ms=8, mew=2)
+    ax.set_xticks(x, [c["name"] for c in conds], rotation=30, ha="right")
+    ax.set_yscale("log")
+
+
+def write_figure(doc: Mapping[str, Any], path: Path, run_id: str = "") -> Path:
+    """Team RMS per condition (worst agent as a tick) and mean TV(u), log scales."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rows = list(doc["rows"])
-    conds = doc["conditions"]
-    fig, ax = plt.subplots(figsize=(max(9.0, 1.1 * len(conds)), 4.5))
-    width = 0.8 / max(len(rows), 1)
-    x = np.arange(len(conds))
-    for i, row in enumerate(rows):
-        team, worst = [], []
-        for c in conds:
-            rec = c["rows"][row]
-            ok = rec["status"] == "ok" and rec["team_rms"] is not None
-            team.append(_MM * rec["team_rms"] if ok else np.nan)
-            worst.append(_MM * rec["worst_agent_rms"] if ok else np.nan)
-        pos = x + (i - (len(rows) - 1) / 2) * width
-        bars = ax.bar(pos, team, width, label=row)
-        ax.plot(pos, worst, "_", color=bars.patches[0].get_facecolor(), ms=8, mew=2)
-    ax.set_xticks(x, [c["name"] for c in conds], rotation=30, ha="right")
-    ax.set_yscale("log")
-    ax.set_ylabel("team RMS (bars), worst agent (ticks), mm")
-    ax.set_title(f"suite {doc['suite']}: learned rows trained on {doc['trained_on']}")
-    ax.legend(fontsize=7, ncol=min(len(rows), 5))
+    width = max(9.0, 1.1 * len(doc["conditions"]))
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(width, 8.0), sharex=True)
+    _panel(top, doc, "team_rms", "worst_agent_rms")
+    top.set_ylabel("team RMS (bars), worst agent (ticks), mm")
+    top.set_title(f"suite {doc['suite']}: learned rows trained on {doc['trained_on']}")
+    top.legend(fontsize=7, ncol=min(len(doc["rows"]), 5))
+    _panel(bottom, doc, "tv", None)
+    bottom.set_ylabel("TV(u), mean over agents")
     fig.tight_layout()
     meta = {"masenv-run": run_id} if run_id else None
     fig.savefig(path, dpi=100, metadata=meta)

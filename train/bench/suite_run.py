@@ -15,6 +15,7 @@ Every condition is planned (and every bundle loaded) before the first simulation
 from __future__ import annotations
 
 import time
+import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -202,7 +203,11 @@ def _condition_doc(
         "agents": scn.size,
         "rows": {},
     }
-    doc = merge(pc.bench, results) if pc.bench is not None else None
+    doc = None
+    if pc.bench is not None:
+        with warnings.catch_warnings():  # the phase-lag claims of a ramp or step
+            warnings.filterwarnings("ignore", "Mean of empty slice", RuntimeWarning)
+            doc = merge(pc.bench, results)  # leader are nan: no warning per cell
     if doc is not None:
         out["window"] = doc["window"]
     for row in cfg.controllers:
