@@ -107,3 +107,12 @@ def test_shipped_ars_budget_matches_its_provenance() -> None:
     rec = bundle_tuning(root)
     assert rec["budget_agent_steps"] == int(stated.group(1).replace(",", ""))
     assert round(rec["cpu_s"]) == int(cpu.group(1))
+
+
+def test_a_tuning_key_under_info_is_found(tmp_path: Path) -> None:
+    given = {"method": "optuna TPE", "cpu_s": 99.0}
+    root = _bundle(tmp_path / "b", {"kind": "pid-ff", "info": {"tuning": given}})
+    rec = bundle_tuning(root)
+    assert rec["method"] == "optuna TPE"
+    assert rec["cpu_s"] == 99.0
+    assert rec["budget_env_s"] == NOT_RECORDED

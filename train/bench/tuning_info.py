@@ -9,7 +9,8 @@ Every row of a benchmark (and of a suite) carries one record::
   constants"`` and a budget of 0 (with ``--set`` overrides the values were chosen
   by hand, at an effort nobody recorded);
 * a learned row reads its bundle: the metadata key ``tuning`` of ``policy.json``
-  when the trainer wrote one (its fields are taken as they are), else the record
+  (top level, or under ``info``) when the trainer wrote one (its fields are taken
+  as they are), else the record
   is derived from what the bundle stores about its training run (the simulated
   env-steps, agent-steps and CPU time to the selected checkpoint, the validation
   seeds). A quantity the bundle does not store is :data:`NOT_RECORDED`, never
@@ -100,16 +101,16 @@ def tuning_info(
 def bundle_tuning(bundle: str | Path, row: str = "") -> dict[str, Any]:
     """The tuning record of a policy bundle (see the module docstring)."""
     root, meta = read_metadata(bundle)
-    if "tuning" in meta:
-        given = meta["tuning"]
+    info = _section(meta, "info")
+    train = _section(meta, "train_config")
+    if "tuning" in meta or "tuning" in info:
+        given = meta["tuning"] if "tuning" in meta else info["tuning"]
         if not isinstance(given, Mapping):
             raise ValueError(
                 f"{root}: policy.json 'tuning' of row {row!r} must be a JSON object"
             )
         return _record(**{k: given[k] for k in TUNING_FIELDS if k in given})
     engine = str(meta.get("engine", "sb3"))
-    info = _section(meta, "info")
-    train = _section(meta, "train_config")
     if engine == "linear":
         return _linear(meta, info, train)
     return _steps_run(root, engine, info, train)
