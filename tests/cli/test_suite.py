@@ -256,3 +256,56 @@ def test_suite_option_errors_name_the_option(
     assert code == 2, err
     assert option in err
     assert not out.exists()
+
+
+def _suite_doc() -> dict[str, Any]:
+    ok = {
+        "status": "ok",
+        "team_rms": 0.01,
+        "worst_agent_rms": 0.02,
+        "worst_agent": "A1",
+        "tv": 5.0,
+        "diverged": 1,
+        "end_reasons": {"diverged": 1, "horizon": 1},
+        "tuning": {"method": SPECIFICATION, "budget_env_s": 0},
+    }
+    lost = {**ok, "team_rms": math.nan, "worst_agent_rms": None, "tv": None}
+    lost["diverged"] = 2
+    na = {"status": "n/a", "reason": "an agent has 6 in-neighbours"}
+    conds = [
+        {"name": "a", "description": "first", "rows": {"pid": ok, "ars": na}},
+        {"name": "b", "description": "second", "rows": {"pid": lost, "ars": na}},
+    ]
+    return {
+        "suite": "heldout",
+        "trained_on": "default",
+        "rows": ["pid", "ars"],
+        "seeds": [0, 1],
+        "horizon": 40.0,
+        "window": [20.0, 40.0],
+        "tuning": {"pid": ok["tuning"], "ars": {"method": "ARS", "cpu_s": 3.0}},
+        "conditions": conds,
+        "command": "masenv bench --suite heldout",
+    }
+
+
+def test_cells_show_divergences_and_na_reasons() -> None:
+    from train.bench.suite_report import markdown
+
+    table = markdown(_suite_doc())
+    assert "| a | 10.0 / 20.0, TV 5.0, **diverged 1/2** | n/a: an agent has 6" in table
+    assert "| b | diverged 2/2 | n/a: an agent has 6 in-neighbours |" in table
+    assert "| tuning | specification constants, 0 env-s | ARS, 3 CPU-s |" in table
+    assert "seeds 0-1, 40 s, window [20, 40] s" in table
+
+
+def test_suite_outputs_are_written_atomically_with_the_figure(tmp_path: Path) -> None:
+    pytest.importorskip("matplotlib")
+    from train.bench.suite_report import FIGURE, write
+
+    out = write(_suite_doc(), tmp_path / "res")
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted([FIGURE, "masenv-run.json", "results.json", "results.md"])
+    doc = _strict((out / "results.json").read_text())
+    assert doc["conditions"][1]["rows"]["pid"]["team_rms"] is None  # nan -> null
+    assert doc["run_id"]

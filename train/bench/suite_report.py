@@ -11,6 +11,7 @@ staging directory that replaces ``--out`` only when complete
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -35,8 +36,9 @@ def cell(rec: Mapping[str, Any], seeds: int) -> str:
     if rec["status"] != "ok":
         return f"n/a: {rec['reason']}"
     div = rec["diverged"]
-    if rec["team_rms"] is None:
-        return f"diverged {div}/{seeds}"
+    values = (rec["team_rms"], rec["worst_agent_rms"], rec["tv"])
+    if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+        return f"diverged {div}/{seeds}"  # no seed left to score
     text = (
         f"{rec['team_rms'] * _MM:.1f} / {rec['worst_agent_rms'] * _MM:.1f}, "
         f"TV {rec['tv']:.1f}"
@@ -78,6 +80,12 @@ def markdown(doc: Mapping[str, Any]) -> str:
     return "\n".join(lines + legend) + "\n"
 
 
+def _value(rec: Mapping[str, Any], key: str) -> float:
+    """``rec[key]`` as a float; nan for an n/a row or a missing value."""
+    value = rec.get(key) if rec["status"] == "ok" else None
+    return float(value) if isinstance(value, (int, float)) else math.nan
+
+
 def _panel(ax: Any, doc: Mapping[str, Any], key: str, tick: str | None) -> None:
     """Grouped bars of ``key`` per condition and row (ticks: ``tick``), log scale.
 
@@ -92,9 +100,8 @@ def _panel(ax: Any, doc: Mapping[str, Any], key: str, tick: str | None) -> None:
         bars, ticks = [], []
         for c in conds:
             rec = c["rows"][row]
-            ok = rec["status"] == "ok" and rec[key] is not None
-            bars.append(scale * rec[key] if ok else np.nan)
-            ticks.append(scale * rec[tick] if ok and tick else np.nan)
+            bars.append(scale * _value(rec, key))
+            ticks.append(scale * _value(rec, tick) if tick else np.nan)
         pos = x + (i - (len(rows) - 1) / 2) * width
         drawn = ax.bar(pos, bars, width, label=row)
         if tick is not None:
