@@ -11,10 +11,17 @@ import pytest
 from agents.learned_rollout import rollout_learned
 from agents.linear_policy import LinearPolicy, linear_actions
 from agents.policies import load_policy
+from masenv import scenarios
 from train.bench import cli as bench_cli
 from train.bench import pipeline
 from train.bench import settings as bench_settings
-from train.learn.ars import DIVERGED_COST, ArsConfig, episode_cost, train
+from train.learn.ars import (
+    DIVERGED_COST,
+    ArsConfig,
+    config_from_args,
+    episode_cost,
+    train,
+)
 
 #: A small task: 6 s episodes, 4 directions, 1 seed each (8 envs per batch).
 SMALL = {
@@ -125,8 +132,54 @@ def test_bench_loads_and_runs_the_ars_row(small_run, tmp_path) -> None:
         ("val_seeds", (1000,)),
         ("inverse_dead_band", 0.0),
         ("scenario", "nope"),
+        ("tv_weight_by_kind", (("boat", 1.0),)),
+        ("tv_weight_by_kind", (("quad", -1.0),)),
+        ("tv_weight_by_kind", (("quad", 1.0), ("quad", 2.0))),
+        ("tv_weight_by_kind", "quad"),
     ],
 )
 def test_config_rejects_bad_values_by_name(field: str, value: object) -> None:
     with pytest.raises(ValueError, match=field):
         ArsConfig(**{"directions": 4, "top": 2, field: value})
+
+
+def test_per_agent_tv_weights_enter_the_cost_per_agent() -> None:
+    """A per-agent weight vector weighs each agent's TV term by its own weight."""
+    rms = np.array([[1e-3, 1e-2]])
+    tv = np.array([[10.0, 30.0]])
+    c = episode_cost(rms, tv, np.array([False]), np.array([0.0, 2.0]), 10.0)
+    want = np.log([1e-3, 1e-2]).mean() + (0.0 * np.log(2) + 2.0 * np.log(4)) / 2
+    assert c[0] == pytest.approx(want)
+    scalar = episode_cost(rms, tv, np.array([False]), 0.5, 10.0)
+    vector = episode_cost(rms, tv, np.array([False]), np.array([0.5, 0.5]), 10.0)
+    assert scalar[0] == pytest.approx(vector[0])
+
+
+def test_tv_weight_by_kind_from_set_overrides_only_its_kind() -> None:
+    """``--set tv_weight_by_kind=...`` weighs the quadrotors only; the others keep
+    ``tv_weight``; the pairs round-trip through the JSON config."""
+    import argparse
+
+    args = argparse.Namespace(
+        set=['tv_weight_by_kind=[["quad", 1.5]]', "tv_weight=0.2"],
+        seed=None,
+        scenario=None,
+        horizon=None,
+    )
+    cfg = config_from_args(args)
+    assert cfg.tv_weight_by_kind == (("quad", 1.5),)
+    scen = scenarios.resolve("default")
+    want = [1.5 if a.kind == "quad" else 0.2 for a in scen.agents]
+    np.testing.assert_array_equal(cfg.tv_weights(scen), want)
+    assert set(cfg.tv_weights(scen)) == {0.2, 1.5}
+    data = json.loads(json.dumps(cfg.to_dict()))
+    assert (
+        ArsConfig(
+            **{
+                **data,
+                "features": tuple(data["features"]),
+                "val_seeds": tuple(data["val_seeds"]),
+            }
+        )
+        == cfg
+    )

@@ -29,13 +29,16 @@ episode (the last half for a reference without a period):
 .. math::
 
     c = \frac1N\sum_j \log \mathrm{RMS}_j
-        + w_{TV}\,\frac1N\sum_j \log(1 + \mathrm{TV}_j / s_{TV}),
+        + \frac1N\sum_j w_{TV,k(j)} \log(1 + \mathrm{TV}_j / s_{TV}),
 
-with the true outputs sampled at every RL step and TV the total variation of the
-motor command (held over the RL step, so equal to its plant-rate TV); a diverged
-episode costs :data:`DIVERGED_COST`. Seeds: training episodes from
-``train_seed`` on (fresh seeds every iteration), selection on ``val_seeds``
-(every ``eval_every`` iterations; the best validation cost is the shipped policy).
+with :math:`w_{TV,k}` the TV weight of agent j's kind (``tv_weight``, overridden
+per kind by ``tv_weight_by_kind``: a smoother command can be bought where it is
+cheap in RMS without paying for it on the other kinds), the true outputs
+sampled at every RL step and TV the total variation of the motor command (held
+over the RL step, so equal to its plant-rate TV); a diverged episode costs
+:data:`DIVERGED_COST`. Seeds: training episodes from ``train_seed`` on (fresh
+seeds every iteration), selection on ``val_seeds`` (every ``eval_every``
+iterations; the best validation cost is the shipped policy).
 Test seeds never appear here.
 
 Everything random comes from ``np.random.default_rng(seed)`` and the seeded
@@ -105,6 +108,8 @@ DEFAULT_FEATURES: tuple[str, ...] = (
 DIVERGED_COST = 10.0
 #: Largest batch of one iteration (envs of one core).
 MAX_BATCH = 4096
+#: Largest TV weight of the cost (the bound of ``tv_weight``).
+MAX_TV_WEIGHT = 1e3
 
 
 def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
@@ -156,6 +161,10 @@ class ArsConfig:
         default the band shared with ATCBAIC.
     tv_weight, tv_scale : float
         :math:`w_{TV}`, :math:`s_{TV}` of the cost.
+    tv_weight_by_kind : tuple of (str, float)
+        Per agent kind overrides of ``tv_weight`` (kinds of
+        :data:`~masenv.simulator.config.AGENT_KINDS`, each at most once); a kind
+        not listed uses ``tv_weight``. Default none.
     train_seed : int
         First training episode seed.
     val_seeds : tuple of int
@@ -179,6 +188,7 @@ class ArsConfig:
     inverse_dead_band: float = SHARED_EPS_INV
     tv_weight: float = 0.1
     tv_scale: float = 10.0
+    tv_weight_by_kind: tuple[tuple[str, float], ...] = ()
     train_seed: int = 1000
     val_seeds: tuple[int, ...] = (100, 101, 102, 103, 104)
     eval_every: int = 10
@@ -204,8 +214,11 @@ class ArsConfig:
         _check_real("step", self.step, 0.0, 1e3)
         _check_real("horizon", self.horizon, 0.0, 1e4)
         _check_real("command_scale", self.command_scale, 0.0, 1e3)
-        _check_real("tv_weight", self.tv_weight, -1e-300, 1e3)
+        _check_real("tv_weight", self.tv_weight, -1e-300, MAX_TV_WEIGHT)
         _check_real("tv_scale", self.tv_scale, 0.0, 1e6)
+        object.__setattr__(
+            self, "tv_weight_by_kind", _kind_weights(self.tv_weight_by_kind)
+        )
         if not isinstance(self.normalize, bool):
             raise ValueError(f"ArsConfig.normalize: a bool, got {self.normalize!r}")
         feats = tuple(self.features)
@@ -236,6 +249,14 @@ class ArsConfig:
         """Training seeds of the whole run."""
         return self.iterations * self.seeds_per_direction
 
+    def tv_weights(self, scenario: Scenario) -> np.ndarray:
+        """TV weight of every agent of ``scenario`` (N,), by its kind."""
+        by_kind = dict(self.tv_weight_by_kind)
+        return np.array(
+            [by_kind.get(a.kind, self.tv_weight) for a in scenario.agents],
+            dtype=np.float64,
+        )
+
     def learner_options(self) -> LearnerOptions:
         """The learner view of the policy (identified inverse on)."""
         return LearnerOptions(
@@ -250,7 +271,36 @@ class ArsConfig:
         out = dataclasses.asdict(self)
         out["features"] = list(self.features)
         out["val_seeds"] = list(self.val_seeds)
+        out["tv_weight_by_kind"] = [list(p) for p in self.tv_weight_by_kind]
         return out
+
+
+def _kind_weights(value: Any) -> tuple[tuple[str, float], ...]:
+    """Validated ``tv_weight_by_kind`` pairs (a tuple of (kind, weight >= 0))."""
+    name = "ArsConfig.tv_weight_by_kind"
+    if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)):
+        raise ValueError(f"{name}: a tuple of (kind, weight) pairs, got {value!r}")
+    pairs: list[tuple[str, float]] = []
+    for item in value:
+        ok = isinstance(item, (tuple, list)) and len(item) == 2
+        kind, w = tuple(item) if ok else (None, None)
+        good = (
+            ok
+            and kind in AGENT_KINDS
+            and isinstance(w, (int, float))
+            and not isinstance(w, bool)
+            and math.isfinite(w)
+            and 0.0 <= w <= MAX_TV_WEIGHT
+        )
+        if not good:
+            raise ValueError(
+                f"{name}: (kind, weight) pairs with kinds in {AGENT_KINDS} and "
+                f"weights in [0, {MAX_TV_WEIGHT:g}], got {item!r}"
+            )
+        pairs.append((str(kind), float(w)))
+    if len({k for k, _ in pairs}) != len(pairs):
+        raise ValueError(f"{name}: a kind is listed twice")
+    return tuple(pairs)
 
 
 @dataclass(frozen=True, slots=True)
@@ -271,12 +321,16 @@ def episode_cost(
     rms: np.ndarray,
     tv: np.ndarray,
     diverged: np.ndarray,
-    tv_weight: float,
+    tv_weight: float | np.ndarray,
     tv_scale: float,
 ) -> np.ndarray:
-    """Cost per episode from per-agent RMS and TV (B, N); see the module doc."""
+    """Cost per episode from per-agent RMS and TV (B, N); see the module doc.
+
+    ``tv_weight`` is one weight or one per agent (N,).
+    """
+    w = np.asarray(tv_weight, dtype=np.float64)
     with np.errstate(divide="ignore", invalid="ignore"):
-        c = np.log(rms).mean(axis=1) + tv_weight * np.log1p(tv / tv_scale).mean(axis=1)
+        c = np.log(rms).mean(axis=1) + (w * np.log1p(tv / tv_scale)).mean(axis=1)
     return np.where(diverged | ~np.isfinite(c), DIVERGED_COST, c)
 
 
@@ -316,6 +370,7 @@ class Runner:
         else:
             window = cfg.horizon / 2
         self.first = int(np.searchsorted(times, times[-1] - window - 1e-9))
+        self.tv_weights = cfg.tv_weights(self.scenario)
         self._steppers: dict[int, Any] = {}
 
     def _stepper(self, n: int) -> tuple[Any, Any]:
@@ -373,7 +428,7 @@ class Runner:
         rms = np.sqrt(sq / max(count, 1))
         rms[div] = np.nan
         tv[div] = np.nan
-        cost = episode_cost(rms, tv, div, self.cfg.tv_weight, self.cfg.tv_scale)
+        cost = episode_cost(rms, tv, div, self.tv_weights, self.cfg.tv_scale)
         return EpisodeBatch(cost=cost, rms=rms, tv=tv, diverged=div)
 
 
