@@ -63,6 +63,7 @@ import numpy as np
 from agents.learned_rollout import eval_scenario, learner_view
 from agents.linear_policy import (
     KIND_BLOCK,
+    MIN_STD,
     LinearPolicy,
     linear_actions,
     std_from_moments,
@@ -110,6 +111,8 @@ DIVERGED_COST = 10.0
 MAX_BATCH = 4096
 #: Largest TV weight of the cost (the bound of ``tv_weight``).
 MAX_TV_WEIGHT = 1e3
+#: Largest fixed feature scale (V1-t preconditioning).
+MAX_FEATURE_SCALE = 1e6
 
 
 def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
@@ -151,6 +154,12 @@ class ArsConfig:
         Episode length (s).
     normalize : bool
         V2-t (running state normalisation per kind) if True, V1-t if False.
+    feature_scales : tuple of (str, float)
+        V1-t only: fixed divisors of named features (the policy reads
+        ``x / scale``; a feature not listed is read raw), a designer's
+        preconditioning so that a weight step moves the gain of a small signal
+        (e.g. ``xi`` in metres) as fast as that of a unit-size one. Stored in the
+        bundle as its normalisation standard deviation. Default none.
     features : tuple of str
         Learner-view features read (with the ``kind`` one-hot that selects the
         weights).
@@ -183,6 +192,7 @@ class ArsConfig:
     seeds_per_direction: int = 4
     horizon: float = 20.0
     normalize: bool = True
+    feature_scales: tuple[tuple[str, float], ...] = ()
     features: tuple[str, ...] = DEFAULT_FEATURES
     command_scale: float = 2.0
     inverse_dead_band: float = SHARED_EPS_INV
@@ -229,6 +239,7 @@ class ArsConfig:
         ):
             raise ValueError(f"ArsConfig.features: distinct names of {FEATURES}")
         object.__setattr__(self, "features", feats)
+        object.__setattr__(self, "feature_scales", _feature_scales(self))
         vals = tuple(self.val_seeds)
         if not vals or len(set(vals)) != len(vals):
             raise ValueError("ArsConfig.val_seeds: distinct seeds, at least one")
@@ -272,7 +283,40 @@ class ArsConfig:
         out["features"] = list(self.features)
         out["val_seeds"] = list(self.val_seeds)
         out["tv_weight_by_kind"] = [list(p) for p in self.tv_weight_by_kind]
+        out["feature_scales"] = [list(p) for p in self.feature_scales]
         return out
+
+
+def _feature_scales(cfg: ArsConfig) -> tuple[tuple[str, float], ...]:
+    """Validated ``feature_scales`` pairs (features of the run, scale > 0)."""
+    name = "ArsConfig.feature_scales"
+    value = cfg.feature_scales
+    if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)):
+        raise ValueError(f"{name}: a tuple of (feature, scale) pairs, got {value!r}")
+    if value and cfg.normalize:
+        raise ValueError(f"{name}: V1-t only (normalize=false); V2-t learns them")
+    pairs: list[tuple[str, float]] = []
+    for item in value:
+        ok = isinstance(item, (tuple, list)) and len(item) == 2
+        pair: tuple[Any, ...] = tuple(item) if ok else (None, None)
+        feat, v = pair
+        good = (
+            ok
+            and feat in cfg.features
+            and isinstance(v, (int, float))
+            and not isinstance(v, bool)
+            and math.isfinite(v)
+            and MIN_STD <= v <= MAX_FEATURE_SCALE
+        )
+        if not good:
+            raise ValueError(
+                f"{name}: (feature, scale) pairs with features of {cfg.features} "
+                f"and scales in [{MIN_STD:g}, {MAX_FEATURE_SCALE:g}], got {item!r}"
+            )
+        pairs.append((str(feat), float(v)))
+    if len({f for f, _ in pairs}) != len(pairs):
+        raise ValueError(f"{name}: a feature is listed twice")
+    return tuple(pairs)
 
 
 def _kind_weights(value: Any) -> tuple[tuple[str, float], ...]:
@@ -373,6 +417,14 @@ class Runner:
         self.tv_weights = cfg.tv_weights(self.scenario)
         self._steppers: dict[int, Any] = {}
 
+    def columns(self, name: str) -> np.ndarray:
+        """Positions of feature block ``name`` in the weighted input (F,)."""
+        pi = self.policy_input
+        i = pi.entries.index(name)
+        width = pi.widths[i] * (pi.max_neighbours if pi.per_neighbour[i] else 1)
+        start = pi.offset(name)
+        return np.flatnonzero((self.fidx >= start) & (self.fidx < start + width))
+
     def _stepper(self, n: int) -> tuple[Any, Any]:
         if n not in self._steppers:
             st = learner_view(BatchedCore(self.scenario, n), self.options)
@@ -469,6 +521,8 @@ def train(
     theta = np.zeros(dim)
     k_n, f_n = len(run.kinds), run.n_features
     mean, std = zero_policy_norm(k_n, f_n)
+    for feat, scale in cfg.feature_scales:
+        std[:, run.columns(feat)] = scale
     moments = [np.zeros(k_n), np.zeros((k_n, f_n)), np.zeros((k_n, f_n))]
     history: list[dict[str, Any]] = []
     best: tuple[float, LinearPolicy] | None = None
