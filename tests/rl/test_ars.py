@@ -136,6 +136,7 @@ def test_bench_loads_and_runs_the_ars_row(small_run, tmp_path) -> None:
         ("tv_weight_by_kind", (("quad", -1.0),)),
         ("tv_weight_by_kind", (("quad", 1.0), ("quad", 2.0))),
         ("tv_weight_by_kind", "quad"),
+        ("feature_scales", (("xi", 0.1),)),  # V2-t (the default) learns them
     ],
 )
 def test_config_rejects_bad_values_by_name(field: str, value: object) -> None:
@@ -183,3 +184,38 @@ def test_tv_weight_by_kind_from_set_overrides_only_its_kind() -> None:
         )
         == cfg
     )
+
+
+@pytest.mark.parametrize(
+    "value",
+    [
+        (("nb_rate", 0.1),),  # not a feature of the run
+        (("xi", 0.0),),
+        (("xi", 0.1), ("xi", 0.2)),
+        "xi",
+    ],
+)
+def test_feature_scales_rejected_by_name(value: object) -> None:
+    with pytest.raises(ValueError, match="feature_scales"):
+        ArsConfig(normalize=False, feature_scales=value)
+
+
+def test_v1_feature_scales_divide_the_named_inputs() -> None:
+    """V1-t with ``xi`` scaled by 0.1: the bundle's statistics are 0.1 on the xi
+    column and 1 elsewhere, and the policy's action is W [x / scale; 1]."""
+    res = train(
+        ArsConfig(iterations=1, normalize=False, feature_scales=(("xi", 0.1),), **SMALL)
+    )
+    pol = res.policy
+    col = pol.policy_input.entries.index("xi")
+    assert np.all(pol.obs_std[:, col] == 0.1)
+    assert np.all(np.delete(pol.obs_std, col, axis=1) == 1.0)
+    assert np.all(pol.obs_mean == 0.0)
+    w = np.zeros_like(pol.weights)
+    w[:, 0, col] = 0.05
+    pol.weights = w
+    obs = np.zeros((1, 5, pol.policy_input.size))
+    start = pol.policy_input.offset("kind")
+    obs[..., start] = 1.0
+    obs[..., pol.policy_input.offset("xi")] = 1.0
+    np.testing.assert_allclose(pol.act(obs)[..., 0], 0.5)  # 0.05 * 1.0 / 0.1
