@@ -1,13 +1,12 @@
 r"""Augmented Random Search over a linear per-kind policy (``masenv train ars``).
 
 Basic random search with the augmentations of Mania, Guy and Recht (2018): V1-t
-(raw inputs) and V2-t (inputs normalised by the running mean and standard
-deviation of every state visited so far, per agent kind), top-b directions,
-update scaled by the standard deviation of the rewards used. The policy is
-:class:`agents.linear_policy.LinearPolicy`, acting through the learner view
-(:mod:`masenv.clients.learner_view`: command scale, identified actuator inverse,
-features
-from received signals). Per iteration, with parameters :math:`\theta` (every
+(raw inputs, optionally divided by fixed per-feature scales) and V2-t (inputs
+normalised by the running mean and standard deviation of every state visited so
+far, per agent kind), top-b directions, update scaled by the standard deviation
+of the rewards used. The policy is :class:`agents.linear_policy.LinearPolicy`,
+acting through the learner view (:mod:`masenv.clients.learner_view`: command
+scale, identified actuator inverse, features from received signals). Per iteration, with parameters :math:`\theta` (every
 kind's weights, flattened), directions :math:`\delta_i \sim N(0, I)`:
 
 .. math::
