@@ -6,8 +6,9 @@ normalised by the running mean and standard deviation of every state visited so
 far, per agent kind), top-b directions, update scaled by the standard deviation
 of the rewards used. The policy is :class:`agents.linear_policy.LinearPolicy`,
 acting through the learner view (:mod:`masenv.clients.learner_view`: command
-scale, identified actuator inverse, features from received signals). Per iteration, with parameters :math:`\theta` (every
-kind's weights, flattened), directions :math:`\delta_i \sim N(0, I)`:
+scale, identified actuator inverse, features from received signals). Per
+iteration, with parameters :math:`\theta` (every kind's weights, flattened),
+directions :math:`\delta_i \sim N(0, I)`:
 
 .. math::
 
