@@ -100,13 +100,14 @@ def test_shipped_ars_budget_matches_its_provenance() -> None:
     """The derived record agrees with the budget its PROVENANCE states."""
     root = MODELS_DIR / "default" / "ars"
     text = (root / "PROVENANCE.md").read_text()
+    text = text[text.index("to the selected checkpoint") :]  # the budget's own line
     stated = re.search(r"= ([\d,]+) agent-steps", text)
-    cpu = re.search(r"; (\d+) CPU-s", text)
+    cpu = re.search(r"; ([\d.]+) CPU-s", text)
     assert stated
     assert cpu
     rec = bundle_tuning(root)
     assert rec["budget_agent_steps"] == int(stated.group(1).replace(",", ""))
-    assert round(rec["cpu_s"]) == int(cpu.group(1))
+    assert rec["cpu_s"] == pytest.approx(float(cpu.group(1)))
 
 
 def test_a_tuning_key_under_info_is_found(tmp_path: Path) -> None:
