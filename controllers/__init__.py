@@ -18,6 +18,12 @@ name                          controller (docs/model.md section)
                               inverse (Tao-Kokotovic, online estimates)
                               instead of the fixed identified one, §8.9.5
                               (:mod:`controllers.adaptive_inverse`)
+``atcbaic-tuned``             ATCBAIC whose design constants the bench takes
+                              from a tuning run (``masenv tune atcbaic``);
+                              specification constants when built bare
+``pid-ff``                    consensus PID plus feed-forward of the received
+                              consensus velocity and its rate
+                              (:mod:`controllers.pid_ff`)
 ============================  ================================================
 """
 
@@ -30,9 +36,10 @@ from typing import Any
 from controllers.atcbaic import Atcbaic, AtcbaicParams
 from controllers.base import ControlContext, Controller
 from controllers.pid import Pid, PidParams
+from controllers.pid_ff import PidFf, PidFfParams
 
 __all__ = ["Atcbaic", "AtcbaicParams", "ControlContext", "Controller", "Pid"]
-__all__ += ["PidParams", "defaults", "make", "names"]
+__all__ += ["PidFf", "PidFfParams", "PidParams", "defaults", "make", "names"]
 
 _Factory = Callable[[ControlContext, Any, str], Controller]
 
@@ -44,6 +51,8 @@ _REGISTRY: dict[str, tuple[_Factory, Any]] = {
     "dsc": (Atcbaic, AtcbaicParams(compensation=False)),
     "pid": (Pid, PidParams()),
     "atcbaic-adaptive-inverse": (Atcbaic, AtcbaicParams(adaptive_inverse=True)),
+    "atcbaic-tuned": (Atcbaic, AtcbaicParams()),
+    "pid-ff": (PidFf, PidFfParams()),
 }
 
 

@@ -365,6 +365,25 @@ def _run_train(args: argparse.Namespace) -> int:
     return cli(args)
 
 
+# ---------------------------------------------------------------------------- tune
+@register_command
+def _add_tune(sub: SubParsers) -> None:
+    from train.learn.tune import add_arguments, cli
+
+    p = sub.add_parser(
+        "tune",
+        help="tune a scripted row's design constants with ARS (atcbaic, pid-ff)",
+        description="Tune the design constants of ATCBAIC (row atcbaic-tuned) or of "
+        "the consensus PID with feed-forward (row pid-ff) in log space around "
+        "their defaults, with the ARS update and episode cost of masenv train ars, "
+        "within a budget of simulated env-seconds (training seeds 1000+, "
+        "selection on seeds 100-104). Writes tuned.json (the values and the "
+        "tuning record the bench loads), history.json and checkpoints/.",
+    )
+    add_arguments(p)
+    p.set_defaults(handler=cli)
+
+
 # -------------------------------------------------------------------------- report
 @register_command
 def _add_report(sub: SubParsers) -> None:

@@ -15,7 +15,7 @@ from train.bench.golden import GOLDEN_PATH, write_golden
 from train.bench.merge import figure_traces, merge
 from train.bench.pipeline import attach_decomposition
 from train.bench.planning import plan
-from train.bench.report import claim_lines, markdown_table, write
+from train.bench.report import claim_lines, markdown_table, tuning_lines, write
 from train.bench.settings import (
     DEFAULT_CHUNK,
     DEFAULT_CONTROLLERS,
@@ -24,6 +24,7 @@ from train.bench.settings import (
     BenchError,
     parse_seeds,
 )
+from train.bench.tuning import is_tuned_dir, shipped_tuned, tuned_options
 from train.common.outputs import check_target, figures_skip_reason
 from train.common.overrides import controller_field, parse_value, split_assignment
 
@@ -57,8 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="PATH",
-        help="trained policy bundle for the ppo / ppo-residual row (its kind decides "
-        "the row; repeatable)",
+        help="trained policy bundle for a learned row (its kind decides the row), or "
+        "a masenv tune run directory for atcbaic-tuned / pid-ff (its tuned.json "
+        "decides the row); repeatable",
     )
     seeds = parser.add_mutually_exclusive_group()
     seeds.add_argument(
@@ -117,14 +119,23 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
     which the CLI calls before any work; errors are :class:`BenchError`.
     """
     seeds, seeds_text = seeds_from_args(args)
-    policies = policy_args(args.policy)
+    given_tuned = tuned_args([p for p in args.policy if is_tuned_dir(p)])
+    policies = policy_args([p for p in args.policy if not is_tuned_dir(p)])
     options = _option_args(args.set)
     names = args.controllers
     if names is None:
+        tuned = [
+            r
+            for r in (*shipped_tuned(args.scenario), *sorted(given_tuned))
+            if r not in DEFAULT_CONTROLLERS
+        ]
         learned = sorted(set(available_learned(args.scenario)) | set(policies))
-        names = ",".join((*DEFAULT_CONTROLLERS, *learned))
+        names = ",".join((*DEFAULT_CONTROLLERS, *dict.fromkeys(tuned), *learned))
     listed = tuple(c.strip() for c in names.split(",") if c.strip())
-    unused = sorted(set(policies) - set(listed))
+    tuned_paths, tuned_opts = tuned_options(listed, args.scenario, given_tuned)
+    for row, opts in tuned_opts.items():  # a --set of the row wins over its file
+        options[row] = {**opts, **options.get(row, {})}
+    unused = sorted((set(policies) | set(given_tuned)) - set(listed))
     if unused:
         raise BenchError(
             f"bundles for {unused}, which are not benchmarked (add them to "
@@ -136,6 +147,7 @@ def config_from_args(args: argparse.Namespace) -> BenchConfig:
         scenario=args.scenario,
         controllers=listed,
         policies=policies,
+        tuned=tuned_paths,
         controller_options=options,
         seeds=seeds,
         horizon=args.horizon,
@@ -182,6 +194,8 @@ def cli(args: argparse.Namespace) -> int:
     out = write(doc, figure_traces(results), cfg.out, figures=figures)
     print(markdown_table(doc))
     print()
+    for line in tuning_lines(doc):
+        print(line)
     for line in claim_lines(doc):
         print(line)
     if "decomposition" in doc:
@@ -204,6 +218,24 @@ def _option_args(items: Sequence[str]) -> dict[str, dict[str, Any]]:
         if fld in out.get(name, {}):
             raise BenchError(f"--set: {name}.{fld} given twice", "--set")
         out.setdefault(name, {})[fld] = parse_value(text, key)
+    return out
+
+
+def tuned_args(paths: Sequence[str]) -> dict[str, str]:
+    """Map ``--policy`` tuning-run directories to their rows (by ``tuned.json``)."""
+    from train.learn.tune import load_tuned
+
+    out: dict[str, str] = {}
+    for path in paths:
+        try:
+            row = str(load_tuned(path)["row"])
+        except ValueError as exc:
+            raise BenchError(str(exc), "--policy") from None
+        if row in out:
+            raise BenchError(
+                f"--policy: two {row} tuned rows given ({out[row]}, {path})", "--policy"
+            )
+        out[row] = path
     return out
 
 

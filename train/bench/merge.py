@@ -20,6 +20,7 @@ from train.bench.planning import plan
 from train.bench.scoring import bench_scenario, metric_names
 from train.bench.settings import BenchConfig
 from train.bench.tasks import BenchTask, TaskResult
+from train.bench.tuning import tuning_record
 
 __all__ = ["claims", "figure_traces", "merge"]
 
@@ -85,7 +86,9 @@ def merge(cfg: BenchConfig, results: Iterable[TaskResult]) -> dict[str, Any]:
         rows = [r for r in ordered if r.controller == name]
         per[name] = {m: np.concatenate([r.metrics[m] for r in rows]) for m in names}
         diverged = np.concatenate([r.diverged for r in rows])
+        bundle = next(t.policy for t in tasks if t.controller == name)
         doc["controllers"][name] = {
+            "tuning": tuning_record(cfg, name, bundle),
             "diverged": int(diverged.sum()),
             "wall_s": float(sum(r.wall_s for r in rows)),
             "agents": {
@@ -115,36 +118,58 @@ def claims(per: dict[str, dict[str, np.ndarray]]) -> dict[str, float]:
     * ``rms_improvement_<learned>_vs_atcbaic``: 1 - mean RMS / mean RMS(atcbaic)
       (the residual's target: >= 30 % on backlash-mismatch), and
       ``tv_ratio_<learned>_vs_atcbaic``: mean TV(u) / mean TV(u) of atcbaic.
+
+    The same numbers against the tuned ATCBAIC (row ``atcbaic-tuned``) carry
+    its name in the key: ``rms_improvement_atcbaic_tuned_vs_nocomp``,
+    ``phase_lag_reduction_atcbaic_tuned_vs_pid``,
+    ``rms_ratio_dsc_vs_atcbaic_tuned``, ``rms_improvement_<learned>_vs_atcbaic_tuned``
+    and ``tv_ratio_<learned>_vs_atcbaic_tuned``.
     """
+    out: dict[str, float] = {}
+    for base in ATCBAIC_ROWS:
+        if base in per:
+            out.update(_claims_against(per, base))
+    return out
+
+
+#: The ATCBAIC rows the claims are reported against: specification and tuned.
+ATCBAIC_ROWS = ("atcbaic", "atcbaic-tuned")
+
+
+def _claims_against(
+    per: dict[str, dict[str, np.ndarray]], base: str
+) -> dict[str, float]:
+    """The claim numbers of :func:`claims` with ``base`` as the ATCBAIC row."""
 
     def agent_means(name: str, metric: str) -> np.ndarray:
         return np.nanmean(per[name][metric], axis=0)
 
+    tag = "" if base == "atcbaic" else "_" + base.replace("-", "_")
     out: dict[str, float] = {}
-    if "atcbaic" in per and "atcbaic-nocomp" in per:
+    if "atcbaic-nocomp" in per:
         imp = metrics.improvement(
-            agent_means("atcbaic", "rms"), agent_means("atcbaic-nocomp", "rms")
+            agent_means(base, "rms"), agent_means("atcbaic-nocomp", "rms")
         )
-        out["rms_improvement_vs_nocomp"] = float(np.nanmean(imp))
-    if "atcbaic" in per and "pid" in per:
+        out[f"rms_improvement{tag}_vs_nocomp"] = float(np.nanmean(imp))
+    if "pid" in per:
         imp = metrics.improvement(
-            np.abs(agent_means("atcbaic", "phase_lag_deg")),
+            np.abs(agent_means(base, "phase_lag_deg")),
             np.abs(agent_means("pid", "phase_lag_deg")),
         )
-        out["phase_lag_reduction_vs_pid"] = float(np.nanmean(imp))
-    if "atcbaic" in per and "dsc" in per:
-        ratio = agent_means("dsc", "rms") / agent_means("atcbaic", "rms")
-        out["rms_ratio_dsc_vs_atcbaic"] = float(np.nanmean(ratio))
+        out[f"phase_lag_reduction{tag}_vs_pid"] = float(np.nanmean(imp))
+    if "dsc" in per:
+        ratio = agent_means("dsc", "rms") / agent_means(base, "rms")
+        out[f"rms_ratio_dsc_vs_atcbaic{tag}"] = float(np.nanmean(ratio))
     for kind in LEARNED:
-        if "atcbaic" in per and kind in per:
+        if kind in per:
             key = kind.replace("-", "_")
-            base_rms = float(np.nanmean(agent_means("atcbaic", "rms")))
-            out[f"rms_improvement_{key}_vs_atcbaic"] = (
+            base_rms = float(np.nanmean(agent_means(base, "rms")))
+            out[f"rms_improvement_{key}_vs_atcbaic{tag}"] = (
                 1.0 - float(np.nanmean(agent_means(kind, "rms"))) / base_rms
             )
-            out[f"tv_ratio_{key}_vs_atcbaic"] = float(
+            out[f"tv_ratio_{key}_vs_atcbaic{tag}"] = float(
                 np.nanmean(agent_means(kind, "u_tv"))
-            ) / float(np.nanmean(agent_means("atcbaic", "u_tv")))
+            ) / float(np.nanmean(agent_means(base, "u_tv")))
     return out
 
 

@@ -87,35 +87,60 @@ def markdown_table(doc: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def tuning_lines(doc: dict[str, Any]) -> list[str]:
+    """One line per row with tuned constants: its budget and its values."""
+    out = []
+    for name, res in doc["controllers"].items():
+        rec = res.get("tuning") or {}
+        if "values" not in rec:
+            continue
+        values = ", ".join(f"{k}={v:.4g}" for k, v in rec["values"].items())
+        out.append(
+            f"{name}: {rec['method']}; budget {rec['budget_env_s']:,.0f} env-s "
+            f"({rec['budget_agent_steps']:,} agent-steps), {rec['cpu_s']:.0f} CPU-s, "
+            f"selection seeds {rec['selection_seeds']}; values {values}"
+        )
+    return out
+
+
 def claim_lines(doc: dict[str, Any]) -> list[str]:
-    """Human-readable paper-claim lines."""
+    """Human-readable paper-claim lines, against the specification ATCBAIC and,
+    when benchmarked, the tuned one."""
     c = doc["claims"]
     out = []
-    if "rms_improvement_vs_nocomp" in c:
+    for base in ("atcbaic", "atcbaic-tuned"):
+        tag = "" if base == "atcbaic" else "_" + base.replace("-", "_")
+        out += _claim_lines_against(c, base, tag)
+    return out
+
+
+def _claim_lines_against(c: dict[str, float], base: str, tag: str) -> list[str]:
+    out = []
+    if f"rms_improvement{tag}_vs_nocomp" in c:
         out.append(
-            "RMS improvement of atcbaic over atcbaic-nocomp: "
-            f"{100 * c['rms_improvement_vs_nocomp']:.1f} % "
+            f"RMS improvement of {base} over atcbaic-nocomp: "
+            f"{100 * c[f'rms_improvement{tag}_vs_nocomp']:.1f} % "
             "(paper: 50 %)"
         )
-    if "phase_lag_reduction_vs_pid" in c:
+    if f"phase_lag_reduction{tag}_vs_pid" in c:
         out.append(
-            "phase-lag reduction of atcbaic vs pid: "
-            f"{100 * c['phase_lag_reduction_vs_pid']:.1f} % "
+            f"phase-lag reduction of {base} vs pid: "
+            f"{100 * c[f'phase_lag_reduction{tag}_vs_pid']:.1f} % "
             "(paper: 20 %)"
         )
     for kind in LEARNED:
         key = kind.replace("-", "_")
-        if f"rms_improvement_{key}_vs_atcbaic" in c:
-            ratio = 1.0 - c[f"rms_improvement_{key}_vs_atcbaic"]
+        if f"rms_improvement_{key}_vs_atcbaic{tag}" in c:
+            ratio = 1.0 - c[f"rms_improvement_{key}_vs_atcbaic{tag}"]
             out.append(
-                f"{kind} vs atcbaic: mean RMS x{ratio:.3g} "
+                f"{kind} vs {base}: mean RMS x{ratio:.3g} "
                 f"(improvement {100 * (1 - ratio):.1f} %), "
-                f"TV(u) x{c[f'tv_ratio_{key}_vs_atcbaic']:.2f}"
+                f"TV(u) x{c[f'tv_ratio_{key}_vs_atcbaic{tag}']:.2f}"
             )
-    if "rms_ratio_dsc_vs_atcbaic" in c:
+    if f"rms_ratio_dsc_vs_atcbaic{tag}" in c:
         out.append(
-            "RMS(dsc) / RMS(atcbaic) at equal filter constant: "
-            f"{c['rms_ratio_dsc_vs_atcbaic']:.2f}"
+            f"RMS(dsc) / RMS({base}) at equal filter constant: "
+            f"{c[f'rms_ratio_dsc_vs_atcbaic{tag}']:.2f}"
         )
     return out
 

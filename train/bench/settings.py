@@ -48,7 +48,9 @@ class BenchConfig:
     registry or of :data:`LEARNED`; ``controller_options`` map a benchmarked
     scripted controller to fields of its parameter dataclass; ``policies`` map a
     learned row to a policy bundle (default: the shipped one for a registered
-    scenario); ``chunk_size`` seeds run as one batch (one task).
+    scenario); ``tuned`` map a tuned scripted row to its ``tuned.json`` (whose
+    values are already in ``controller_options``); ``chunk_size`` seeds run as
+    one batch (one task).
     """
 
     scenario: str | Scenario = "default"
@@ -62,6 +64,7 @@ class BenchConfig:
     figures: bool = True
     controller_options: dict[str, dict[str, Any]] = field(default_factory=dict)
     policies: dict[str, str] = field(default_factory=dict)
+    tuned: dict[str, str] = field(default_factory=dict)
     command: str = ""
     chunk_size: int = DEFAULT_CHUNK
     decompose: bool = False

@@ -75,6 +75,7 @@ from masenv.simulator.core import BatchedCore
 from masenv.simulator.leader import reference
 from train.common.outputs import RunDirectory, check_target
 from train.common.overrides import parse_value, split_assignment
+from train.learn.random_search import ars_step
 
 __all__ = [
     "DEFAULT_FEATURES",
@@ -462,20 +463,24 @@ def train(
     for it in range(cfg.iterations):
         if it % cfg.eval_every == 0:
             validate(it)
-        delta = rng.standard_normal((cfg.directions, dim))
-        signs = np.array([1.0, -1.0])
-        pert = theta + cfg.noise * signs[None, :, None] * delta[:, None, :]  # (D,2,dim)
-        params = np.repeat(pert.reshape(-1, dim), m, axis=0).reshape(-1, *shape)
         seeds = [cfg.train_seed + it * m + s for s in range(m)] * (2 * cfg.directions)
-        res = run.run(params, mean, std, seeds, moments if cfg.normalize else None)
-        env_steps += len(seeds) * run.steps
-        r = -res.cost.reshape(cfg.directions, 2, m).mean(axis=2)
-        order = np.argsort(-r.max(axis=1), kind="stable")[: cfg.top]
-        used = r[order]
-        sigma = float(used.std())
-        if sigma > 0:
-            grad = ((used[:, 0] - used[:, 1])[:, None] * delta[order]).sum(axis=0)
-            theta = theta + cfg.step / (cfg.top * sigma) * grad
+
+        def batch_cost(
+            pert: np.ndarray,
+            seeds: list[int] = seeds,
+            mu: np.ndarray = mean,
+            sd: np.ndarray = std,
+        ) -> np.ndarray:
+            nonlocal env_steps
+            params = np.repeat(pert.reshape(-1, dim), m, axis=0).reshape(-1, *shape)
+            res = run.run(params, mu, sd, seeds, moments if cfg.normalize else None)
+            env_steps += len(seeds) * run.steps
+            return res.cost.reshape(cfg.directions, 2, m).mean(axis=2)
+
+        upd = ars_step(
+            theta, rng, batch_cost, cfg.directions, cfg.top, cfg.noise, cfg.step
+        )
+        theta, r = upd.theta, upd.rewards
         if cfg.normalize:
             mean = moments[1] / np.maximum(moments[0], 1.0)[:, None]
             std = std_from_moments(*moments)

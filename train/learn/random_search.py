@@ -1,0 +1,81 @@
+r"""One step of Augmented Random Search over a flat parameter vector.
+
+The update of Mania, Guy and Recht (2018), shared by the learned linear policies
+(:mod:`train.learn.ars`) and the tuned scripted controllers
+(:mod:`train.learn.tune`): with parameters :math:`\theta \in R^d`, directions
+:math:`\delta_i \sim N(0, I)` (i = 1..D) and a batched cost :math:`\overline c`,
+
+.. math::
+
+    r^\pm_i = -\overline{c}(\theta \pm \nu\,\delta_i), \qquad
+    \theta \leftarrow \theta + \frac{\alpha}{b\,\sigma_R}
+        \sum_{i \in \text{top } b} (r^+_i - r^-_i)\,\delta_i,
+
+the top b ranked by :math:`\max(r^+_i, r^-_i)` (stable order), :math:`\sigma_R`
+the standard deviation of those 2b rewards; no step when :math:`\sigma_R = 0`.
+The cost function sees all 2D perturbed vectors at once, so the caller may run
+them as one batch of the core or one batch each.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["SearchStep", "ars_step"]
+
+#: Signs of the two perturbations of a direction: theta + nu delta, theta - nu delta.
+_SIGNS = np.array([1.0, -1.0])
+
+
+@dataclass(frozen=True, slots=True)
+class SearchStep:
+    """What one update did.
+
+    ``theta`` the new parameters (d,), ``rewards`` (D, 2) the rewards
+    :math:`(r^+_i, r^-_i)` of every direction, ``used`` the indices of the top b.
+    """
+
+    theta: np.ndarray
+    rewards: np.ndarray
+    used: np.ndarray
+
+
+def ars_step(
+    theta: np.ndarray,
+    rng: np.random.Generator,
+    cost: Callable[[np.ndarray], np.ndarray],
+    directions: int,
+    top: int,
+    noise: float,
+    step: float,
+) -> SearchStep:
+    """One ARS update of ``theta`` (d,).
+
+    Parameters
+    ----------
+    theta : ndarray, shape (d,)
+        Current parameters.
+    rng : numpy.random.Generator
+        Source of the directions (one ``standard_normal((D, d))`` draw).
+    cost : callable
+        ``cost(params)`` with ``params`` of shape (D, 2, d) (direction i, sign
+        +/-) returns the mean cost of every perturbed vector, shape (D, 2).
+    directions, top : int
+        D and b (1 <= b <= D).
+    noise, step : float
+        :math:`\\nu` and :math:`\\alpha`.
+    """
+    dim = theta.shape[0]
+    delta = rng.standard_normal((directions, dim))
+    pert = theta + noise * _SIGNS[None, :, None] * delta[:, None, :]  # (D, 2, d)
+    r = -np.asarray(cost(pert), dtype=np.float64).reshape(directions, 2)
+    order = np.argsort(-r.max(axis=1), kind="stable")[:top]
+    used = r[order]
+    sigma = float(used.std())
+    if sigma > 0:
+        grad = ((used[:, 0] - used[:, 1])[:, None] * delta[order]).sum(axis=0)
+        theta = theta + step / (top * sigma) * grad
+    return SearchStep(theta=theta, rewards=r, used=order)

@@ -1,0 +1,458 @@
+r"""Tuning a scripted row's design constants with ARS (``masenv tune``).
+
+The optimiser is the update of the learned ``ars`` row
+(:func:`train.learn.random_search.ars_step`) over the log-space vector of
+:mod:`train.learn.tune_space` (z = 0: the specification constants), and the cost
+is that row's :func:`train.learn.ars.episode_cost` (mean log RMS + w_TV mean
+log(1 + TV / s_TV) over the last leader period of ``horizon``-second episodes),
+with the controller at its own 2 ms design rate and the outputs and the command
+sampled at every control tick. Training episodes from ``train_seed`` on (fresh
+seeds every iteration, the same for every direction), selection on ``val_seeds``
+every ``eval_every`` iterations (the best validation cost is the result), test
+seeds never.
+
+Every perturbed vector is its own controller and runs its ``seeds_per_direction``
+episodes as one batch of the core (the packed controllers hold one parameter row
+per agent, shared by the envs of a batch). The budget is simulated env-seconds of
+training and validation episodes; the iterations are the most that fit in it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+import controllers
+from agents.rollout import BENCH_X0_STD
+from masenv import scenarios
+from masenv.simulator.config import Scenario
+from masenv.simulator.core import BatchedCore
+from masenv.simulator.leader import reference
+from train.common.outputs import RunDirectory, check_target
+from train.common.overrides import parse_value, split_assignment
+from train.learn.ars import DIVERGED_COST, EpisodeBatch, episode_cost
+from train.learn.random_search import ars_step
+from train.learn.tune_space import ROWS, TunedSpace, space_for
+
+__all__ = ["TUNED_FILE", "TuneConfig", "TuneResult", "cli", "tune"]
+
+#: File of a tuning run (and of a shipped tuned row) holding the tuned values.
+TUNED_FILE = "tuned.json"
+#: Most env-seconds of one tuning run.
+MAX_BUDGET = 1e7
+
+
+def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"TuneConfig.{name}: an int >= {low}, got {value!r}")
+    if high is not None and value > high:
+        raise ValueError(f"TuneConfig.{name}: an int <= {high}, got {value!r}")
+
+
+def _check_real(name: str, value: Any, low: float, high: float) -> None:
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not (ok and math.isfinite(value) and low < value <= high):
+        raise ValueError(
+            f"TuneConfig.{name}: a number in ({low:g}, {high:g}], got {value!r}"
+        )
+
+
+@dataclass(frozen=True, slots=True, kw_only=True)
+class TuneConfig:
+    """Settings of one tuning run (frozen, validated).
+
+    Parameters
+    ----------
+    target : {"atcbaic", "pid-ff"}
+        Row family tuned (rows ``atcbaic-tuned`` and ``pid-ff``).
+    scenario : str
+        Registered training scenario.
+    seed : int
+        Seed of the directions.
+    budget_env_s : float
+        Simulated env-seconds of training and validation episodes.
+    directions, top : int
+        ARS directions per iteration and how many the update uses.
+    noise, step : float
+        Exploration std and step size (log units).
+    seeds_per_direction : int
+        Training episodes per perturbed vector (averaged).
+    horizon : float
+        Episode length (s).
+    tv_weight, tv_scale : float
+        The cost's :math:`w_{TV}`, :math:`s_{TV}`.
+    train_seed : int
+        First training episode seed.
+    val_seeds : tuple of int
+        Selection seeds.
+    eval_every : int
+        Validation (and checkpoint) period in iterations.
+    """
+
+    target: str = "atcbaic"
+    scenario: str = "default"
+    seed: int = 0
+    budget_env_s: float = 50_000.0
+    directions: int = 8
+    top: int = 4
+    noise: float = 0.15
+    step: float = 0.08
+    seeds_per_direction: int = 2
+    horizon: float = 20.0
+    tv_weight: float = 0.1
+    tv_scale: float = 10.0
+    train_seed: int = 1000
+    val_seeds: tuple[int, ...] = (100, 101, 102, 103, 104)
+    eval_every: int = 5
+
+    def __post_init__(self) -> None:
+        if self.target not in ROWS:
+            raise ValueError(
+                f"TuneConfig.target: one of {sorted(ROWS)}, got {self.target!r}"
+            )
+        if self.scenario not in scenarios.names():
+            raise ValueError(
+                f"TuneConfig.scenario: a registered scenario, got {self.scenario!r}"
+            )
+        _check_int("seed", self.seed, 0)
+        _check_int("directions", self.directions, 1)
+        _check_int("top", self.top, 1, self.directions)
+        _check_int("seeds_per_direction", self.seeds_per_direction, 1)
+        _check_int("eval_every", self.eval_every, 1)
+        _check_int("train_seed", self.train_seed, 0)
+        _check_real("budget_env_s", self.budget_env_s, 0.0, MAX_BUDGET)
+        _check_real("noise", self.noise, 0.0, 1e3)
+        _check_real("step", self.step, 0.0, 1e3)
+        _check_real("horizon", self.horizon, 0.0, 1e4)
+        _check_real("tv_weight", self.tv_weight, -1e-300, 1e3)
+        _check_real("tv_scale", self.tv_scale, 0.0, 1e6)
+        vals = tuple(self.val_seeds)
+        if not vals or len(set(vals)) != len(vals):
+            raise ValueError("TuneConfig.val_seeds: distinct seeds, at least one")
+        for s in vals:
+            _check_int("val_seeds", s, 0)
+        if self.iterations < 1:
+            raise ValueError(
+                f"TuneConfig.budget_env_s: {self.budget_env_s:g} env-s holds no "
+                f"iteration (one costs {self.iteration_env_s:g} + validation "
+                f"{self.validation_env_s:g} env-s)"
+            )
+        if set(vals) & set(range(self.train_seed, self.train_seed + self.seeds_used)):
+            raise ValueError("TuneConfig.val_seeds: overlap the training seeds")
+        object.__setattr__(self, "val_seeds", vals)
+
+    @property
+    def iteration_env_s(self) -> float:
+        """Env-seconds of one iteration's training episodes."""
+        return 2 * self.directions * self.seeds_per_direction * self.horizon
+
+    @property
+    def validation_env_s(self) -> float:
+        """Env-seconds of one validation."""
+        return len(self.val_seeds) * self.horizon
+
+    @property
+    def iterations(self) -> int:
+        """The most iterations whose episodes (with the validations at 0,
+        ``eval_every``, ... and at the end) fit in the budget."""
+        n = 0
+        while self.spent_env_s(n + 1) <= self.budget_env_s:
+            n += 1
+        return n
+
+    def spent_env_s(self, n: int) -> float:
+        """Env-seconds of a run of ``n`` iterations."""
+        validations = (n - 1) // self.eval_every + 2
+        return n * self.iteration_env_s + validations * self.validation_env_s
+
+    @property
+    def seeds_used(self) -> int:
+        """Training seeds of the whole run."""
+        return self.iterations * self.seeds_per_direction
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON data."""
+        out = dataclasses.asdict(self)
+        out["val_seeds"] = list(self.val_seeds)
+        return out
+
+
+class ScriptedRunner:
+    """Episodes of a scripted row with given constants, one batch per vector."""
+
+    def __init__(self, cfg: TuneConfig) -> None:
+        self.cfg = cfg
+        base = scenarios.resolve(cfg.scenario)
+        sim = dataclasses.replace(  # the bench's scripted rows: 2 ms, x0 jitter
+            base.sim, substeps=1, horizon=cfg.horizon, x0_std=BENCH_X0_STD
+        )
+        self.scenario: Scenario = base.replace(sim=sim)
+        self.ctx = controllers.ControlContext.from_scenario(self.scenario)
+        self.space: TunedSpace = space_for(cfg.target, self.ctx.orders)
+        self.steps = sim.max_steps
+        times = sim.env_dt * np.arange(1, self.steps + 1)
+        self.y_ref = reference(self.scenario.leader, times)[0]
+        freqs = [f for f in self.scenario.leader.freqs if f > 0]
+        if self.scenario.leader.kind == "sine" and freqs:
+            window = 2 * math.pi / min(freqs)
+        else:
+            window = cfg.horizon / 2
+        self.first = int(np.searchsorted(times, times[-1] - window - 1e-9))
+        self._cores: dict[int, BatchedCore] = {}
+
+    def _core(self, n: int) -> BatchedCore:
+        if n not in self._cores:
+            self._cores[n] = BatchedCore(self.scenario, n)
+        return self._cores[n]
+
+    def run(self, z: np.ndarray, seeds: Sequence[int]) -> EpisodeBatch:
+        """Episodes of the constants ``z`` on ``seeds`` (one batch)."""
+        b, n = len(seeds), self.scenario.size
+        try:
+            ctrl = controllers.make(
+                self.space.controller, self.ctx, **self.space.options(z)
+            )
+        except ValueError:  # constants the controller refuses: a failed episode
+            nan = np.full((b, n), np.nan)
+            return EpisodeBatch(
+                cost=np.full(b, DIVERGED_COST),
+                rms=nan,
+                tv=nan.copy(),
+                diverged=np.ones(b, dtype=bool),
+            )
+        core = self._core(b)
+        core.reset(list(seeds))
+        ctrl.reset(b)
+        if self.first:
+            core.run_closed_loop(ctrl, self.first)
+        rec = core.run_closed_loop(ctrl, self.steps - self.first, record=True)[1]
+        err = rec["y"] - self.y_ref[self.first :, None, None]
+        rms = np.sqrt((err * err).mean(axis=0))
+        tv = np.abs(np.diff(rec["u"], axis=0)).sum(axis=0)
+        div = np.array(core.diverged, dtype=bool)
+        rms[div] = np.nan
+        tv[div] = np.nan
+        cost = episode_cost(rms, tv, div, self.cfg.tv_weight, self.cfg.tv_scale)
+        return EpisodeBatch(cost=cost, rms=rms, tv=tv, diverged=div)
+
+
+@dataclass(slots=True)
+class TuneResult:
+    """What a run produced: the selected constants and the history."""
+
+    z: np.ndarray
+    table: dict[str, float]
+    selected: dict[str, Any]
+    history: list[dict[str, Any]]
+    env_s: float
+    cpu_s: float
+    wall_s: float
+
+
+def tune(
+    cfg: TuneConfig,
+    progress: bool = False,
+    checkpoint: Callable[[int, dict[str, Any]], None] | None = None,
+) -> TuneResult:
+    """Run ARS on the row's constants; return those of the best validation cost.
+
+    ``checkpoint(iteration, record)`` is called after every validation with the
+    validation record (incl. the constants ``values``).
+    """
+    start_wall, start_cpu = time.perf_counter(), time.process_time()
+    run = ScriptedRunner(cfg)
+    space = run.space
+    rng = np.random.default_rng(cfg.seed)
+    theta = np.zeros(space.dim)
+    history: list[dict[str, Any]] = []
+    best: tuple[float, np.ndarray, dict[str, Any]] | None = None
+    env_s = 0.0
+    m = cfg.seeds_per_direction
+    bar = _bar(cfg.iterations, progress)
+
+    def validate(it: int) -> None:
+        nonlocal best, env_s
+        res = run.run(theta, cfg.val_seeds)
+        env_s += cfg.validation_env_s
+        cost = float(res.cost.mean())
+        val: dict[str, Any] = {
+            "iteration": it,
+            "cost": cost,
+            "rms_mm": [float(v) for v in 1e3 * np.nanmean(res.rms, axis=0)],
+            "tv": [float(v) for v in np.nanmean(res.tv, axis=0)],
+            "diverged": int(res.diverged.sum()),
+            "env_s": env_s,
+            "cpu_s": time.process_time() - start_cpu,
+            "values": space.table(theta),
+            "z": [float(v) for v in space.clip(theta)],
+        }
+        history.append(val)
+        if best is None or cost < best[0]:
+            best = (cost, space.clip(theta).copy(), val)
+        if checkpoint is not None:
+            checkpoint(it, val)
+
+    for it in range(cfg.iterations):
+        if it % cfg.eval_every == 0:
+            validate(it)
+        seeds = [cfg.train_seed + it * m + s for s in range(m)]
+
+        def batch_cost(pert: np.ndarray, seeds: list[int] = seeds) -> np.ndarray:
+            nonlocal env_s
+            flat = pert.reshape(-1, space.dim)
+            costs = np.array([run.run(z, seeds).cost.mean() for z in flat])
+            env_s += len(flat) * len(seeds) * cfg.horizon
+            return costs.reshape(pert.shape[:2])
+
+        upd = ars_step(
+            theta, rng, batch_cost, cfg.directions, cfg.top, cfg.noise, cfg.step
+        )
+        theta = space.clip(upd.theta)
+        bar(f"iter {it + 1}: train cost {float(-upd.rewards.mean()):.3f}")
+    validate(cfg.iterations)
+    bar(None)
+    assert best is not None
+    return TuneResult(
+        z=best[1],
+        table=space.table(best[1]),
+        selected=best[2],
+        history=history,
+        env_s=env_s,
+        cpu_s=time.process_time() - start_cpu,
+        wall_s=time.perf_counter() - start_wall,
+    )
+
+
+def _bar(total: int, enabled: bool) -> Callable[[str | None], None]:
+    from train.learn.ars import _bar as ars_bar
+
+    return ars_bar(total, enabled)
+
+
+# --------------------------------------------------------------------------- output
+def tuning_record(cfg: TuneConfig, res: TuneResult) -> dict[str, Any]:
+    """The ``tuning`` metadata of a tuned row (the key every bench row carries)."""
+    dt = scenarios.resolve(cfg.scenario).sim.dt  # the scripted rows' control period
+    n = scenarios.resolve(cfg.scenario).size
+    return {
+        "method": (
+            f"ARS (train.learn.random_search) on {len(res.table)} log-space "
+            f"constants: {cfg.directions} directions, top {cfg.top}, noise "
+            f"{cfg.noise:g}, step {cfg.step:g}, {cfg.iterations} iterations"
+        ),
+        "budget_env_s": float(res.env_s),
+        "budget_agent_steps": round(res.env_s / dt) * n,
+        "cpu_s": float(res.cpu_s),
+        "selection_seeds": list(cfg.val_seeds),
+    }
+
+
+def tuned_document(
+    cfg: TuneConfig, res: TuneResult, provenance: dict[str, Any]
+) -> dict[str, Any]:
+    """The content of :data:`TUNED_FILE`."""
+    return {
+        "row": ROWS[cfg.target],
+        "controller": ROWS[cfg.target],
+        "scenario": cfg.scenario,
+        "values": res.table,
+        "tuning": tuning_record(cfg, res),
+        "selected": res.selected,
+        "config": cfg.to_dict(),
+        "provenance": provenance,
+    }
+
+
+def load_tuned(path: str | Path) -> dict[str, Any]:
+    """Read a :data:`TUNED_FILE` (``path``: the file or its directory).
+
+    Raises
+    ------
+    ValueError
+        If it is missing, not JSON or lacks ``row`` / ``values`` / ``tuning``.
+    """
+    p = Path(path)
+    if p.is_dir():
+        p = p / TUNED_FILE
+    try:
+        doc = json.loads(p.read_text())
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"{path}: not a tuned row ({exc})") from None
+    if not isinstance(doc, dict) or not {"row", "values", "tuning"} <= set(doc):
+        raise ValueError(f"{path}: not a tuned row (needs row, values, tuning)")
+    return doc
+
+
+# --------------------------------------------------------------------------- CLI
+def config_from_args(args: argparse.Namespace) -> TuneConfig:
+    """A :class:`TuneConfig` from ``masenv tune`` arguments."""
+    known = {f.name for f in dataclasses.fields(TuneConfig)} - {"target", "seed"}
+    kw: dict[str, Any] = {"target": args.target, "seed": args.seed}
+    for item in getattr(args, "set", []) or []:
+        key, text = split_assignment(item)
+        if key not in known:
+            raise ValueError(
+                f"--set {item!r}: KEY=VALUE with KEY in {sorted(known)} (masenv tune)"
+            )
+        value = parse_value(text, key)
+        kw[key] = tuple(value) if isinstance(value, list) else value
+    return TuneConfig(**kw)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """CLI arguments of ``masenv tune``."""
+    parser.add_argument("target", choices=sorted(ROWS), help="row family to tune")
+    parser.add_argument("--seed", type=int, default=0, help="seed of the directions")
+    parser.add_argument("--out", default=None, help="run directory (new)")
+    parser.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="a TuneConfig field, e.g. budget_env_s=20000 or directions=4",
+    )
+    parser.add_argument("--no-progress", action="store_true")
+
+
+def cli(args: argparse.Namespace) -> int:
+    """Entry point of ``masenv tune``: every option checked before any episode."""
+    from train.common.provenance import provenance
+
+    cfg = config_from_args(args)
+    out = check_target(args.out or f"runs/{cfg.scenario}-{ROWS[cfg.target]}")
+    command = "masenv " + " ".join(sys.argv[1:]) if sys.argv else ""
+    with RunDirectory(out, "tune", command=command) as rd:
+        ckpt = rd.path / "checkpoints"
+
+        def checkpoint(it: int, val: dict[str, Any]) -> None:
+            ckpt.mkdir(exist_ok=True)
+            (ckpt / f"iter_{it:05d}.json").write_text(json.dumps(val, indent=1) + "\n")
+
+        res = tune(cfg, progress=not args.no_progress, checkpoint=checkpoint)
+        doc = tuned_document(cfg, res, provenance(command))
+        (rd.path / TUNED_FILE).write_text(json.dumps(doc, indent=1) + "\n")
+        (rd.path / "history.json").write_text(json.dumps(res.history, indent=1) + "\n")
+        final = rd.commit()
+    sel = res.selected
+    print(
+        f"masenv tune {cfg.target}: {cfg.iterations} iterations, "
+        f"{res.env_s:g} env-s in {res.cpu_s:.1f} CPU-s ({res.wall_s:.1f} s wall)"
+    )
+    print(
+        f"selected iteration {sel['iteration']}: validation cost {sel['cost']:.3f}, "
+        f"RMS mm {', '.join(f'{v:.2f}' for v in sel['rms_mm'])}, "
+        f"diverged {sel['diverged']}"
+    )
+    print("values: " + ", ".join(f"{k}={v:.4g}" for k, v in res.table.items()))
+    print(f"tuned row: {final / TUNED_FILE}")
+    return 0
