@@ -91,6 +91,7 @@ import numpy as np
 from numba import njit
 
 from masenv.simulator.config import AGENT_KINDS, Scenario
+from masenv.simulator.consensus import consensus_velocity
 from masenv.simulator.layout import Entry, ObsLayout
 from masenv.simulator.leader import reference
 from masenv.simulator.stepper import BatchedStepper, StepperSignals
@@ -519,7 +520,7 @@ def _v_star(o: np.ndarray, rate: np.ndarray, n_slots: int, stride: int) -> float
         a = float(o[5 + s * stride])
         num += a * rate[2 + s]
         den += a
-    return num / den if den > 0.0 else 0.0
+    return consensus_velocity(num, den)
 
 
 @njit(cache=True)
