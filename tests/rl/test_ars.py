@@ -109,6 +109,12 @@ def test_bench_loads_and_runs_the_ars_row(small_run, tmp_path) -> None:
     )
     doc, rolls = pipeline.run(cfg)
     assert set(doc["controllers"]) == {"ars"}
+    # its tuning record: the budget to the selected checkpoint at the 20 ms RL step
+    rec = doc["controllers"]["ars"]["tuning"]
+    steps = small_run.policy.info["validation"]["env_steps"]
+    assert rec["budget_env_s"] == pytest.approx(steps * 0.02)
+    assert rec["budget_agent_steps"] == steps * 5
+    assert rec["selection_seeds"] == [100, 101]
     assert rolls["ars"].y.shape == (1, 1001, 5)
     # the bench's rollout is the policy's own learned rollout
     ro = rollout_learned(small_run.policy, "default", [0], horizon=2.0)

@@ -138,9 +138,9 @@ def _claim_lines_against(c: dict[str, float], base: str, tag: str) -> list[str]:
                 f"TV(u) x{c[f'tv_ratio_{key}_vs_atcbaic{tag}']:.2f}"
             )
     if f"rms_ratio_dsc_vs_atcbaic{tag}" in c:
+        equal = "at equal filter constant" if not tag else "(dsc at its spec constants)"
         out.append(
-            f"RMS(dsc) / RMS({base}) at equal filter constant: "
-            f"{c[f'rms_ratio_dsc_vs_atcbaic{tag}']:.2f}"
+            f"RMS(dsc) / RMS({base}) {equal}: {c[f'rms_ratio_dsc_vs_atcbaic{tag}']:.2f}"
         )
     return out
 

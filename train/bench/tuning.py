@@ -96,7 +96,7 @@ def _learned_record(bundle: str | None) -> dict[str, Any]:
         info, train_cfg = doc.get("info", {}), doc.get("train_config", {})
         val = info["validation"]
         scn = scenarios.resolve(doc["scenario"])
-        rl_dt = scn.sim.env_dt * int(doc.get("period", scn.sim.substeps))
+        rl_dt = scn.sim.dt * int(doc.get("period", scn.sim.substeps))  # RL step
         steps = int(val["env_steps"])
     except (OSError, ValueError, KeyError, TypeError):
         return {"method": "trained (see the bundle)", "budget_env_s": None}
