@@ -107,8 +107,13 @@ def test_bench_rows_are_every_kind_then_its_variants() -> None:
     for learner in registry.LEARNERS.values():
         k = rows.index(learner.kind)
         assert rows[k + 1 : k + 1 + len(learner.variants)] == learner.variants
+    from train.bench.tuning import TUNED_ROWS
+    from train.learn.tune import TUNED_FILE
+
     shipped = {p.name for p in (ROOT / "models").glob("*/*") if p.is_dir()}
-    assert shipped <= set(rows)  # every shipped bundle fills a registered row
+    tuned = {p.parent.name for p in (ROOT / "models").glob(f"*/*/{TUNED_FILE}")}
+    assert tuned <= set(TUNED_ROWS)  # shipped tuned values fill a tuned row
+    assert shipped - tuned <= set(rows)  # every shipped bundle fills a registered row
 
 
 def test_every_loader_module_has_load_bundle_and_every_engine_a_trainer() -> None:

@@ -12,6 +12,7 @@ import pytest
 
 from train.bench import cli as bench_cli
 from train.bench import pipeline
+from train.bench.bundles import MODELS_DIR
 from train.bench.settings import BenchConfig, BenchError
 from train.bench.tuning import SPECIFICATION
 from train.cli import main
@@ -154,3 +155,31 @@ def test_cli_refuses_bad_options_before_any_episode(tmp_path, capsys) -> None:
     assert main(["tune", "pid-ff", "--out", str(new), "--set", "top=99"]) == 2
     assert "TuneConfig.top" in capsys.readouterr().err
     assert not new.exists()
+
+
+def test_default_bench_lists_the_shipped_tuned_rows_with_their_values(
+    tmp_path,
+) -> None:
+    args = argparse.Namespace(
+        scenario="default",
+        controllers=None,
+        set=["pid-ff.t_rate=0.05"],
+        policy=[],
+        seeds="0",
+        num_seeds=None,
+        horizon=2.0,
+        out=str(tmp_path / "out"),
+        no_figures=True,
+        no_progress=True,
+        chunk_size=16,
+        decompose=False,
+    )
+    cfg = bench_cli.config_from_args(args)
+    assert {"atcbaic-tuned", "pid-ff"} <= set(cfg.controllers)
+    for row in ("atcbaic-tuned", "pid-ff"):
+        shipped = load_tuned(MODELS_DIR / "default" / row)
+        assert cfg.tuned[row].endswith(f"{row}/tuned.json")
+        want = options_from_table(row, shipped["values"])
+        if row == "pid-ff":
+            want["t_rate"] = 0.05  # a --set of the row wins over its file
+        assert cfg.controller_options[row] == want
