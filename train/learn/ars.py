@@ -19,7 +19,9 @@ kind's weights, flattened), directions :math:`\delta_i \sim N(0, I)`:
 the top b ranked by :math:`\max(r^+_i, r^-_i)`, :math:`\sigma_R` the standard
 deviation of those 2b rewards, :math:`\overline c` the cost averaged over
 ``seeds_per_direction`` training episodes (the same seeds for every direction of
-an iteration: common random numbers). All :math:`2 \times` ``directions``
+an iteration: common random numbers); the update is
+:func:`train.learn.random_search.ars_step`, shared with the tuned scripted rows
+(:mod:`train.learn.tune`). All :math:`2 \times` ``directions``
 :math:`\times` ``seeds_per_direction`` episodes of an iteration run as one batch
 of the core (each env with its own parameters).
 
