@@ -60,12 +60,15 @@ class ReportBlock:
 
 
 _DEFAULT_ROWS = (
-    "atcbaic,atcbaic-nocomp,atcbaic-adaptive-inverse,lk,dsc,pid,ppo,ppo-residual,ars"
+    "atcbaic,atcbaic-tuned,atcbaic-nocomp,atcbaic-adaptive-inverse,lk,dsc,pid,pid-ff,"
+    "ppo,ppo-residual,ars"
 )
 
 #: Rows of the held-out suite: every scripted and learned row of the default table
 #: that runs on other scenarios (the learned ones with their ``default`` bundles).
-_HELDOUT_ROWS = "atcbaic,atcbaic-nocomp,lk,dsc,pid,ppo,ppo-residual,ars"
+_HELDOUT_ROWS = (
+    "atcbaic,atcbaic-tuned,atcbaic-nocomp,lk,dsc,pid,pid-ff,ppo,ppo-residual,ars"
+)
 
 #: Every generated table, in the order ``masenv report`` makes them.
 BLOCKS: tuple[ReportBlock, ...] = (
