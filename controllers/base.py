@@ -22,7 +22,8 @@ updates each.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+import numbers
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
 
@@ -41,6 +42,7 @@ __all__ = [
     "check_finite",
     "check_nonneg",
     "check_positive",
+    "float_tuple",
 ]
 
 
@@ -330,3 +332,22 @@ def check_nonneg(owner: str, name: str, value: float) -> None:
     check_finite(owner, name, value)
     if value < 0:
         raise ValueError(f"{owner}.{name}: must be >= 0, got {value!r}")
+
+
+def float_tuple(owner: str, name: str, value: object) -> tuple[float, ...]:
+    """``value`` as a tuple of floats; ValueError naming ``owner.name`` unless it is
+    a sequence (not a string) of real numbers, each within the float range."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, Iterable):
+        raise ValueError(
+            f"{owner}.{name}: expected a sequence of numbers, got {value!r}"
+        )
+    items = tuple(value)
+    for v in items:
+        if isinstance(v, bool) or not isinstance(v, numbers.Real):
+            raise ValueError(
+                f"{owner}.{name}: expected numbers, got {v!r} in {value!r}"
+            )
+    try:
+        return tuple(float(v) for v in items)
+    except OverflowError:
+        raise ValueError(f"{owner}.{name}: a value beyond the float range") from None

@@ -44,6 +44,7 @@ from controllers.base import (
     PackedController,
     check_nonneg,
     check_positive,
+    float_tuple,
 )
 from controllers.compensator import (
     INV_PARAM_SIZE,
@@ -89,7 +90,7 @@ class PidParams:
     def __post_init__(self) -> None:
         o = "PidParams"
         for name in ("kp", "ki", "kd"):
-            vals = tuple(float(v) for v in getattr(self, name))
+            vals = float_tuple(o, name, getattr(self, name))
             object.__setattr__(self, name, vals)
             if len(vals) != MAX_ORDER:
                 raise ValueError(f"{o}.{name}: needs one gain per order 1..{MAX_ORDER}")

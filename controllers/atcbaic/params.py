@@ -15,7 +15,7 @@ from controllers.adaptive_inverse import (
     AdaptiveInverseDesign,
     check_bounds,
 )
-from controllers.base import check_nonneg, check_positive
+from controllers.base import check_nonneg, check_positive, float_tuple
 from controllers.inverse import SHARED_EPS_INV
 
 __all__ = [
@@ -214,14 +214,14 @@ class AtcbaicParams:
             )
         if not isinstance(self.rbf_nodes, int) or self.rbf_nodes < 1:
             raise ValueError(f"{o}.rbf_nodes: must be an int >= 1")
-        lags = tuple(float(v) for v in self.regressor_lags)
+        lags = float_tuple(o, "regressor_lags", self.regressor_lags)
         object.__setattr__(self, "regressor_lags", lags)
         if len(lags) > MAX_LAGS:
             raise ValueError(f"{o}.regressor_lags: at most {MAX_LAGS} lags")
         for v in lags:
             check_nonneg(o, "regressor_lags", v)
         for name in ("grid_y", "grid_v"):
-            vals = tuple(float(v) for v in getattr(self, name))
+            vals = float_tuple(o, name, getattr(self, name))
             object.__setattr__(self, name, vals)
             if not vals or not all(math.isfinite(v) for v in vals):
                 raise ValueError(f"{o}.{name}: needs >= 1 finite grid line")

@@ -123,3 +123,19 @@ def test_pid_equals_a_plain_reference_on_a_graph() -> None:
             assert ctrl.signal("u")[0, j] == pytest.approx(want_u, rel=1e-7, abs=1e-9)
             integral[j] += DT * e
             e_f[j] = _filtered(e_f[j], e, params.t_f)
+
+
+@pytest.mark.parametrize(
+    ("kp", "message"),
+    [
+        ("8844", "expected a sequence of numbers, got '8844'"),  # was (8, 8, 4, 4)
+        (8844, "expected a sequence of numbers, got 8844"),
+        ((True, 1, 1, 1), "expected numbers, got True"),
+        ((10**400, 1, 1, 1), "a value beyond the float range"),
+    ],
+)
+def test_gains_that_are_not_numbers_are_named(kp: object, message: str) -> None:
+    """Regression: a string of digits became four gains, anything else a bare
+    ``float()`` / ``iter()`` error naming no field."""
+    with pytest.raises(ValueError, match=rf"^PidParams\.kp: {message}"):
+        PidParams(kp=kp)  # type: ignore[arg-type]

@@ -126,3 +126,77 @@ def test_sweep_lists_split_only_at_top_level_commas() -> None:
     assert parse_values("'a,b',c") == ("a,b", "c")
     with pytest.raises(OptionError, match="write true"):
         parse_values("True,False", "--set pid.backlash_compensation")
+
+
+#: Values no command may answer with a traceback (each was one, or a message that
+#: named neither ``--set`` nor the key): a set holding an object, a set holding a
+#: list, a range too long to count, an object keyed by a list, an integer beyond
+#: the float range.
+MALFORMED = [
+    "{{}}",
+    "{1,[2]}",
+    "range(99999999999999999999999)",
+    "{[1]: 2}",
+    "1" + "0" * 400,
+]
+#: (command argv before ``--set``, the key set): one per command.
+COMMANDS = [
+    (["bench", "--controllers", "pid"], "pid.kp"),
+    (["sweep", "--engine", "local", "--dry-run", "--controllers", "pid"], "pid.kp"),
+    (["train", "ppo"], "ppo.gamma"),
+]
+
+
+@pytest.mark.parametrize("text", MALFORMED)
+@pytest.mark.parametrize(("argv", "key"), COMMANDS, ids=["bench", "sweep", "train"])
+def test_malformed_values_are_named_errors_in_every_command(
+    argv: list[str],
+    key: str,
+    text: str,
+    tmp_path: Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """Regression: TypeError / OverflowError tracebacks (exit 1), or exit 2 with a
+    message naming neither ``--set`` nor the key."""
+    out = tmp_path / "out"
+    assert cli_main([*argv, "--set", f"{key}={text}", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith(f"masenv {argv[0]}: error: --set {key}: ")
+    assert "Traceback" not in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("{1, 2}", "is a set"),
+        ("[{1}]", "is a set"),
+        ("{(1, [2]): 3}", "an object key must be"),
+        ("-1" + "0" * 400, "beyond the float range"),
+        ("linspace(0, 1, 3)", "only masenv sweep reads"),
+    ],
+)
+def test_parse_value_refuses_what_no_field_can_hold(text: str, message: str) -> None:
+    with pytest.raises(OptionError, match=rf"^--set pid\.kp: .*{message}"):
+        parse_value(text, "pid.kp")
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "range(99999999999999999999999)",
+        "range(-99999999999999999999999, 0)",
+        "linspace(0, 1" + "0" * 400 + ", 3)",
+        "geomspace(1, 1" + "0" * 400 + ", 3)",
+    ],
+)
+def test_sweep_ranges_beyond_the_machine_integers_are_named_errors(text: str) -> None:
+    with pytest.raises(OptionError, match=r"^--set pid\.kp: "):
+        parse_values(text, "--set pid.kp")
+
+
+def test_objects_with_nested_values_still_parse() -> None:
+    assert parse_value("{1: {2: 3}}") == {1: {2: 3}}
+    assert parse_value("[{}]") == [{}]
+    assert parse_value("{(1, 2): 3}") == {(1, 2): 3}
+    assert parse_values("range(2, 5)") == (2, 3, 4)

@@ -8,6 +8,9 @@ A value is read the same way by every command (:func:`parse_value`):
   strings ``'measured'``;
 * anything else is the text itself: ``measured``, ``pid``, ``best-tv``.
 
+Sets (``{1, 2}``), object keys that are lists or objects, integers beyond the
+float range and the value lists of a sweep (below) are errors naming the key.
+
 Booleans are spelled one way, ``true`` / ``false`` (and none is ``null``): the
 Python spellings ``True``, ``False`` and ``None`` are refused with an error that
 names the key, anywhere in a value, rather than read as the text ``"True"`` by one
@@ -27,6 +30,7 @@ import ast
 import itertools
 import math
 import re
+import sys
 from typing import Any
 
 import numpy as np
@@ -137,6 +141,8 @@ def _literal(node: ast.AST, where: str) -> Any:
                 f"write {_REFUSED[spelled]}, not {spelled} (booleans are true / "
                 "false, none is null)",
             )
+        if isinstance(value, int) and abs(value) > sys.float_info.max:
+            raise _error(where, f"{value} is beyond the float range")
         if isinstance(value, (int, float, str)):
             return value
         raise _NotLiteral
@@ -145,6 +151,7 @@ def _literal(node: ast.AST, where: str) -> Any:
     if isinstance(node, ast.UnaryOp) and isinstance(node.op, (ast.USub, ast.UAdd)):
         number = node.operand.value if isinstance(node.operand, ast.Constant) else None
         if isinstance(number, (int, float)) and not isinstance(number, bool):
+            number = _literal(node.operand, where)  # the range check
             return -number if isinstance(node.op, ast.USub) else +number
         raise _NotLiteral
     if isinstance(node, ast.Tuple):
@@ -156,8 +163,23 @@ def _literal(node: ast.AST, where: str) -> Any:
         for k, v in zip(node.keys, node.values, strict=True):
             if k is None:  # a ``**mapping`` entry
                 raise _NotLiteral
-            out[_literal(k, where)] = _literal(v, where)
+            key = _literal(k, where)
+            try:
+                hash(key)
+            except TypeError:
+                raise _error(
+                    where,
+                    f"an object key must be a number, a string or a tuple of them, "
+                    f"not {format_value(key)}",
+                ) from None
+            out[key] = _literal(v, where)
         return out
+    if isinstance(node, ast.Set):
+        raise _error(
+            where,
+            "{...} without KEY: VALUE pairs is a set, not a value: write a list "
+            "[...], a tuple (...) or an object {KEY: VALUE}",
+        )
     raise _NotLiteral
 
 
@@ -174,14 +196,22 @@ def parse_value(text: str, key: str = "") -> Any:
     Raises
     ------
     OptionError
-        For an empty value, unbalanced brackets or quotes, or a Python spelling
-        of true, false or none (option ``--set``, message ``--set KEY: ...``).
+        For an empty value, unbalanced brackets or quotes, a Python spelling
+        of true, false or none, a set ``{1, 2}``, an object key that is a list
+        or an object, an integer beyond the float range, or a value list
+        ``linspace(...)`` / ``geomspace(...)`` / ``range(...)`` (which only
+        :func:`parse_values` reads) (option ``--set``, message ``--set KEY: ...``).
     """
     where = f"{OPTION} {key}" if key else OPTION
     raw = text.strip()
     if not raw:
         raise _error(where, "empty value")
     _check_balanced(raw, where)
+    if _RANGE.fullmatch(raw):
+        raise _error(
+            where,
+            f"{raw} lists values, which only masenv sweep reads; give one value",
+        )
     try:
         tree = ast.parse(raw, mode="eval")
     except _PARSE_ERRORS:
@@ -249,16 +279,23 @@ def _expand(kind: str, text: str, where: str) -> list[Any]:
         if len(args) == 3 and args[2] == 0:
             raise _error(where, "range step must not be 0")
         values = range(*args)
-        if not 1 <= len(values) <= MAX_AXIS_VALUES:
+        try:
+            many = f"{len(values)}"
+        except OverflowError:  # more values than a C integer counts
+            many = f"more than {MAX_AXIS_VALUES}"
+        if not values or not many.isdigit() or int(many) > MAX_AXIS_VALUES:
             raise _error(
-                where,
-                f"range({text}) has {len(values)} values; need 1..{MAX_AXIS_VALUES}",
+                where, f"range({text}) has {many} values; need 1..{MAX_AXIS_VALUES}"
             )
         return list(values)
     if len(args) != 3:
         raise _error(where, f"{kind} takes (lo, hi, n), got {kind}({text})")
     lo, hi, n = args
-    if not (math.isfinite(lo) and math.isfinite(hi)):
+    try:
+        finite = math.isfinite(lo) and math.isfinite(hi)
+    except OverflowError:  # an integer beyond the largest float
+        finite = False
+    if not finite:
         raise _error(where, f"{kind} bounds must be finite")
     num = _count(n, where)
     if kind == "geomspace" and (lo == 0 or hi == 0 or (lo > 0) != (hi > 0)):

@@ -31,7 +31,8 @@ from agents.residual import ResidualConfig
 from agents.rollout import BENCH_X0_STD
 from masenv import scenarios
 from masenv.clients.learner_view import LearnerOptions
-from train.common.overrides import parse_value, split_assignment
+from masenv.simulator.validation import OptionError
+from train.common.overrides import OPTION, parse_value, split_assignment
 
 __all__ = [
     "LEARNER_PRESET",
@@ -687,8 +688,14 @@ def config_from_args(args: argparse.Namespace) -> TrainConfig:
     pairs += [(k, v) for k, v in flags.items() if v is not None]
     if args.no_progress:
         pairs.append(("progress_bar", False))
-    pairs += [parse_override(s) for s in args.set]
     try:
-        return replace_dotted(TrainConfig(), pairs)
+        cfg = replace_dotted(TrainConfig(), pairs)
     except TypeError as exc:
         raise ValueError(str(exc)) from None
+    for key, value in (parse_override(s) for s in args.set):
+        try:
+            cfg = replace_dotted(cfg, [(key, value)])
+        except (TypeError, ValueError) as exc:
+            message = str(exc).removeprefix(f"config field {key!r}: ")
+            raise OptionError(f"{OPTION} {key}: {message}", OPTION) from None
+    return cfg
