@@ -141,7 +141,8 @@ def test_a_run_directory_restores_the_sigterm_handler(tmp_path: Path) -> None:
 
 RACERS = 4
 ROUNDS = 60
-PROCESS_ROUNDS = 400
+PROCESS_ROUNDS = 1000
+NO_PROVENANCE: dict[str, str] = {}
 
 
 def test_concurrent_commits_take_turns(tmp_path: Path) -> None:
@@ -155,7 +156,9 @@ def test_concurrent_commits_take_turns(tmp_path: Path) -> None:
     def racer(k: int) -> None:
         for r in range(ROUNDS):
             try:
-                with outputs.RunDirectory(target, "test", run_id=f"r{r}-t{k}") as run:
+                with outputs.RunDirectory(
+                    target, "test", run_id=f"r{r}-t{k}", provenance=NO_PROVENANCE
+                ) as run:
                     (run.path / "who.txt").write_text(run.run_id)
                     barrier.wait(timeout=scaled(60))
                     run.commit()
@@ -179,16 +182,29 @@ def test_concurrent_commits_take_turns(tmp_path: Path) -> None:
 
 
 def test_two_processes_committing_into_one_out(tmp_path: Path) -> None:
-    """Two real processes racing commits: both exit 0, one complete run is left."""
-    target = tmp_path / "res"
+    """Two real processes racing commits: both exit 0, one complete run is left.
+
+    Both start committing together (each waits for the other's ready file, so the
+    interpreter start-up does not keep them apart) and pass their own provenance
+    (none taken per commit), so nearly all of each round is the commit itself.
+    """
+    target = tmp_path / "out" / "res"
+    sync = tmp_path / "sync"
+    sync.mkdir()
     script = textwrap.dedent(
         f"""
-        import sys
+        import sys, time
+        from pathlib import Path
         sys.path.insert(0, {str(ROOT)!r})
         from train.common.outputs import RunDirectory
+        k, sync, target = sys.argv[1], Path({str(sync)!r}), {str(target)!r}
+        (sync / k).touch()
+        deadline = time.monotonic() + {scaled(60)}
+        while len(list(sync.iterdir())) < 2 and time.monotonic() < deadline:
+            time.sleep(1e-3)
         for r in range({PROCESS_ROUNDS}):
-            run_id = f"p{{sys.argv[1]}}-r{{r}}"
-            with RunDirectory({str(target)!r}, "test", run_id=run_id) as run:
+            run_id = f"p{{k}}-r{{r}}"
+            with RunDirectory(target, "test", run_id=run_id, provenance={{}}) as run:
                 (run.path / "who.txt").write_text(run_id)
                 run.commit()
         """
@@ -202,7 +218,7 @@ def test_two_processes_committing_into_one_out(tmp_path: Path) -> None:
     manifest = json.loads((target / outputs.MANIFEST).read_text())
     assert (target / "who.txt").read_text() == manifest["run_id"]
     assert manifest["run_id"] in {f"p{k}-r{PROCESS_ROUNDS - 1}" for k in range(2)}
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["res"]
+    assert sorted(p.name for p in target.parent.iterdir()) == ["res"]
 
 
 def test_a_foreign_directory_appearing_during_the_run_is_not_replaced(
