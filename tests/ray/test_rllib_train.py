@@ -228,6 +228,7 @@ def test_per_type_policies_build_one_module_per_agent_type(local_ray, tmp_path) 
     assert np.isfinite(ro.y).all()
 
 
+@pytest.mark.slow
 def test_a_remote_env_runner_samples_merges_and_repeats(local_ray, tmp_path) -> None:
     runs = [
         _train(

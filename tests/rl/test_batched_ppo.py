@@ -228,6 +228,7 @@ LEARN_STEPS = 205_000
 LEARN_FACTOR = 0.7
 
 
+@pytest.mark.slow
 def test_training_lowers_validation_rms_by_a_factor() -> None:
     cfg = bp.BatchedPPOConfig(
         scenario="nominal",
