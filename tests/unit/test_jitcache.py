@@ -174,12 +174,26 @@ print(json.dumps({{"loop_hits": sum(loop.stats.cache_hits.values()),
 
 @pytest.mark.parametrize("name", ["pid"])
 def test_fresh_process_loads_the_fused_closed_loop_from_disk(name: str) -> None:
-    # the test session's own cache: the first run may compile, the second must not
-    script = RUN_LOOP.format(name=name)
-    for _ in range(2):
-        proc = subprocess.run(
-            [sys.executable, "-c", script], capture_output=True, text=True, check=True
-        )
+    # the test session's own cache (NUMBA_CACHE_DIR is inherited): this process
+    # compiles or loads the closed loop, which leaves it on disk; a new one must
+    # then load everything and compile nothing
+    import controllers
+    from controllers.base import ControlContext
+    from masenv import scenarios
+    from masenv.simulator.core import BatchedCore
+
+    scn = scenarios.get("default")
+    core = BatchedCore(scn, num_envs=1)
+    core.reset([0])
+    ctl = controllers.make(name, ControlContext.from_scenario(scn))
+    ctl.reset(1)
+    core.run_closed_loop(ctl, 2)
+    proc = subprocess.run(
+        [sys.executable, "-c", RUN_LOOP.format(name=name)],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     out = json.loads(proc.stdout.strip().splitlines()[-1])
     assert out["loop_misses"] == 0
     assert out["loop_hits"] == 1
