@@ -278,6 +278,12 @@ def test_interrupted_sweep_resumes_from_the_store(
         _assert_equal_docs(doc, serial[name])
 
 
+#: Seeds per controller of the interrupted sweep: 2 x 8 one-seed tasks of 20 s,
+#: SIGINT after the third is stored (a dozen still to run, each far longer than
+#: the 50 ms poll).
+SIGINT_SEEDS = 8
+
+
 def test_cli_interrupted_by_sigint_resumes(cluster: str, tmp_path: Path) -> None:
     """The real command, joined to the running cluster (--address), stopped by
     SIGINT once some tasks are stored, then rerun to completion."""
@@ -292,7 +298,7 @@ def test_cli_interrupted_by_sigint_resumes(cluster: str, tmp_path: Path) -> None
         "--controllers",
         "atcbaic,pid",
         "--num-seeds",
-        "20",
+        str(SIGINT_SEEDS),
         "--chunk-size",
         "1",
         "--horizon",
@@ -322,7 +328,7 @@ def test_cli_interrupted_by_sigint_resumes(cluster: str, tmp_path: Path) -> None
     assert "rerun the same command" in stderr
     assert not (out / "results").exists()
     first = set(store.entries())
-    total = 2 * 20
+    total = 2 * SIGINT_SEEDS
     assert 3 <= len(first) < total
     rerun = subprocess.run(
         argv, cwd=ROOT, env=env, capture_output=True, text=True, timeout=scaled(300)
