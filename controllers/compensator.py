@@ -178,7 +178,9 @@ def inverse_reset(state: FloatArray, par: FloatArray) -> None:
     state[IS_MODE] = MODE_HOLD
 
 
-@njit(cache=True)
+# typed up front: callers pass constant offsets, which would otherwise compile one
+# specialisation per literal value
+@njit("float64(float64, float64, float64[::1], int64, float64[::1], int64)", cache=True)
 def compensate(
     u_d: float,
     u_max: float,

@@ -158,7 +158,13 @@ def nearest_node(x: float, c0: float, h: float, count: int) -> int:
     return int(pos + 0.5)
 
 
-@njit(cache=True)
+# typed up front: callers pass constant offsets, which would otherwise compile one
+# specialisation per literal value
+@njit(
+    "void(float64[::1], int64, int64, int64, float64, float64, int64, float64, float64,"
+    " float64)",
+    cache=True,
+)
 def gaussian_chain(
     out: FloatArray,
     start: int,

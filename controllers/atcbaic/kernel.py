@@ -388,7 +388,13 @@ def inverse_gain_step(
     return min(max(q, q_min), q_max)
 
 
-@njit(cache=True, error_model="numpy")
+# typed up front: callers pass constant offsets, which would otherwise compile one
+# specialisation per literal value
+@njit(
+    "float64(int64, int64, float64[::1], int64, float64, float64)",
+    cache=True,
+    error_model="numpy",
+)
 def lk_damping_gain(
     order: int, i: int, row: FloatArray, x_hat: int, coef: float, kappa_max: float
 ) -> float:

@@ -235,6 +235,13 @@ def view(bufs: Buffers, name: str) -> np.ndarray:
 # (bounds arithmetic, size checks, reference counting); numba.carray over the raw
 # data pointer costs a few: the views carry no meminfo (no reference counting) and
 # stay valid because the caller holds the buffers for the whole call.
+#
+# The view helpers below are ordinary compiled functions with their signatures given
+# up front, not numba-inlined: every kernel builds ~90 views, and numba's IR inlining
+# re-runs its front end and copies the callee's IR at each of the ~430 call sites
+# (several CPU-seconds per kernel on an empty cache). Typed up front, the constant
+# buffer indices at the call sites do not each compile a literal specialisation;
+# LLVM still inlines the small bodies.
 def _float_ptr_impl(typingctx, addr):  # type: ignore[no-untyped-def]
     """An integer address as a float64 pointer."""
     sig = types.CPointer(types.float64)(types.intp)
@@ -263,51 +270,53 @@ def _int_ptr_impl(typingctx, addr):  # type: ignore[no-untyped-def]
 _int_ptr: Any = intrinsic(_int_ptr_impl)
 
 
-@njit(cache=True, inline="always")
+@njit(
+    ["(float64[::1], int64[::1], int64)", "(int64[::1], int64[::1], int64)"], cache=True
+)
 def _base(buf: np.ndarray, pi: np.ndarray, k: int) -> int:
     return buf.ctypes.data + pi[k * DIR_COLS] * 8  # 8 bytes per element
 
 
-@njit(cache=True, inline="always")
+@njit("(int64[::1], int64, int64)", cache=True)
 def _dims(pi: np.ndarray, k: int, d: int) -> int:
     return pi[k * DIR_COLS + 2 + d]
 
 
-@njit(cache=True, inline="always")
+@njit("(float64[::1], int64[::1], int64)", cache=True)
 def _f1(buf: np.ndarray, pi: np.ndarray, k: int) -> np.ndarray:
     return carray(_float_ptr(_base(buf, pi, k)), (_dims(pi, k, 0),))
 
 
-@njit(cache=True, inline="always")
+@njit("(float64[::1], int64[::1], int64)", cache=True)
 def _f2(buf: np.ndarray, pi: np.ndarray, k: int) -> np.ndarray:
     shape = (_dims(pi, k, 0), _dims(pi, k, 1))
     return carray(_float_ptr(_base(buf, pi, k)), shape)
 
 
-@njit(cache=True, inline="always")
+@njit("(float64[::1], int64[::1], int64)", cache=True)
 def _f3(buf: np.ndarray, pi: np.ndarray, k: int) -> np.ndarray:
     shape = (_dims(pi, k, 0), _dims(pi, k, 1), _dims(pi, k, 2))
     return carray(_float_ptr(_base(buf, pi, k)), shape)
 
 
-@njit(cache=True, inline="always")
+@njit("(float64[::1], int64[::1], int64)", cache=True)
 def _f4(buf: np.ndarray, pi: np.ndarray, k: int) -> np.ndarray:
     shape = (_dims(pi, k, 0), _dims(pi, k, 1), _dims(pi, k, 2), _dims(pi, k, 3))
     return carray(_float_ptr(_base(buf, pi, k)), shape)
 
 
-@njit(cache=True, inline="always")
+@njit("(int64[::1], int64[::1], int64)", cache=True)
 def _i1(buf: np.ndarray, pi: np.ndarray, k: int) -> np.ndarray:
     return carray(_int_ptr(_base(buf, pi, k)), (_dims(pi, k, 0),))
 
 
-@njit(cache=True, inline="always")
+@njit("(int64[::1], int64[::1], int64)", cache=True)
 def _i2(buf: np.ndarray, pi: np.ndarray, k: int) -> np.ndarray:
     shape = (_dims(pi, k, 0), _dims(pi, k, 1))
     return carray(_int_ptr(_base(buf, pi, k)), shape)
 
 
-@njit(cache=True, inline="always")
+@njit("(int64[::1], int64[::1], int64)", cache=True)
 def _i3(buf: np.ndarray, pi: np.ndarray, k: int) -> np.ndarray:
     shape = (_dims(pi, k, 0), _dims(pi, k, 1), _dims(pi, k, 2))
     return carray(_int_ptr(_base(buf, pi, k)), shape)

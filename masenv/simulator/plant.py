@@ -109,6 +109,12 @@ G_XABSX = 5
 G_SQUARE = 6
 #: Stage-time index (into history.STAGE_C) of each RK4 stage.
 _STAGE_TIME = (0, 1, 1, 2)
+#: Signatures of the row helpers, given up front: their call sites pass constant
+#: rows and kinds, and without a signature numba compiles one specialisation per
+#: combination of literal arguments (five of ``_acc_g``, each as costly as the
+#: generic one). ``W`` is a chunk's scratch block (C-contiguous rows).
+_ROW_OP = "void(int64, float64[:, ::1], int64, int64, int64)"
+_ROW_ACC = "void(int64, float64[:, ::1], int64, int64, float64, int64, int64)"
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -117,7 +123,7 @@ def sin_scalar(v: float) -> float:
     return sin_v(v) if abs(v) <= TRIG_LIMIT else math.sin(v)
 
 
-@njit(cache=True, error_model="numpy")
+@njit(_ROW_OP, cache=True, error_model="numpy")
 def _g_into(kind: int, W: np.ndarray, src: int, dst: int, nc: int) -> None:
     """``W[dst] = g(W[src])`` for the elementary function ``kind``."""
     if kind == G_LINEAR:
@@ -151,7 +157,7 @@ def _g_into(kind: int, W: np.ndarray, src: int, dst: int, nc: int) -> None:
             W[dst, b] = 1.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(_ROW_OP, cache=True, error_model="numpy")
 def _mul_g(kind: int, W: np.ndarray, src: int, dst: int, nc: int) -> None:
     """``W[dst] *= g(W[src])`` (linear, x|x| and x^2 in one pass)."""
     if kind == G_LINEAR:
@@ -178,7 +184,7 @@ def _trig_lane(v: float, shift: int) -> float:
     return g if abs(v) <= TRIG_LIMIT else 0.0
 
 
-@njit(cache=True, error_model="numpy")
+@njit(_ROW_ACC, cache=True, error_model="numpy")
 def _acc_g(
     kind: int, W: np.ndarray, src: int, dst: int, coef: float, pre: int, nc: int
 ) -> None:
