@@ -104,6 +104,9 @@ def test_new_process_loads_and_an_inlined_helper_edit_recompiles(
     tmp_path: Path,
 ) -> None:
     cache = tmp_path / "cache"
+    # masenv's own typed-up-front helpers compile when it is imported: cache them
+    # first, so that what follows sees only pkgx
+    subprocess.run([sys.executable, "-c", "import masenv"], env=_env(cache), check=True)
     _write_pkg(tmp_path, 2.0)
     out, err = _run_pkgx(tmp_path, cache)
     assert out["value"] == 5.0
@@ -221,3 +224,54 @@ def test_closed_loop_for_rejects_what_it_cannot_cache() -> None:
 
     with pytest.raises(TypeError, match="module-level"):
         kernels.closed_loop_for(local_kernel)
+
+
+PROBE = """
+import json
+from numba import njit
+from numba.core import types
+import numpy as np
+from controllers.atcbaic.kernel import lk_damping_gain
+from controllers.compensator import compensate
+from controllers.rbf import gaussian_chain
+from masenv.simulator import arrays, plant
+
+
+@njit
+def probe(w, row, pf, pi):
+    # constant arguments, as the kernels' own call sites pass them
+    plant._acc_g(0, w, 0, 1, 1.0, -1, 2)
+    plant._acc_g(1, w, 0, 1, 1.0, 3, 2)
+    plant._g_into(2, w, 0, 1, 2)
+    plant._mul_g(1, w, 0, 1, 2)
+    gaussian_chain(row, 0, 3, 1, 0.25, 0.5, 1, 0.5, 2.0, 0.1)
+    s = lk_damping_gain(3, 1, row, 1, 0.25, 10.0)
+    s += compensate(0.5, 1.0, row, 7, row, 0)
+    return s + arrays._f1(pf, pi, 0)[0] + arrays._dims(pi, 0, 0)
+
+
+probe(np.zeros((4, 2)), np.zeros(64), np.zeros(4), np.array([0, 1, 4], np.int64))
+out = {{}}
+for d in (plant._acc_g, plant._g_into, plant._mul_g, gaussian_chain,
+          lk_damping_gain, compensate, arrays._f1, arrays._dims):
+    out[d.py_func.__name__] = [
+        str(sig) for sig in d.overloads
+        if any(isinstance(t, types.Literal) for t in sig)
+    ]
+print(json.dumps(out))
+"""
+
+
+def test_constant_arguments_compile_no_literal_specialisation(tmp_path: Path) -> None:
+    # a function typed for Literal[int] arguments is compiled once per distinct
+    # constant of its call sites (five copies of the plant's row helper did that)
+    proc = subprocess.run(
+        [sys.executable, "-c", PROBE.format()],
+        env=_env(tmp_path / "cache"),
+        capture_output=True,
+        text=True,
+        check=True,
+    )
+    out = json.loads(proc.stdout.strip().splitlines()[-1])
+    assert len(out) == 8
+    assert out == {name: [] for name in out}
