@@ -52,7 +52,8 @@ PROJECT_PACKAGES = ("masenv", "controllers", "agents")
 #: the name of the function being compiled.
 COMPILE_NOTICE = (
     "masenv: compiling the simulator/controller kernels with numba (first: {name}); "
-    "on an empty cache this takes about 1-2 CPU-minutes, later runs load it from disk"
+    "on an empty cache this takes about a CPU-minute for the simulator and one or two "
+    "controllers (two for the full benchmark), later runs load it from disk"
 )
 #: Source files taken into the digest.
 _SOURCE_SUFFIX = ".py"
