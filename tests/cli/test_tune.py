@@ -184,3 +184,18 @@ def test_default_bench_lists_the_shipped_tuned_rows_with_their_values(
         if row == "pid-ff":
             want["t_rate"] = 0.05  # a --set of the row wins over its file
         assert cfg.controller_options[row] == want
+
+
+def test_per_kind_tv_weights_are_the_ars_rows_option() -> None:
+    """The tuned rows can share the ``ars`` row's objective: per-kind TV weights
+    reach the cost agent by agent; bad pairs are refused by name."""
+    from masenv import scenarios
+    from train.learn.tune import ScriptedRunner, TuneConfig
+
+    cfg = TuneConfig(target="pid-ff", tv_weight=0.1, tv_weight_by_kind=(("quad", 2.0),))
+    kinds = [a.kind for a in scenarios.resolve("default").agents]
+    expected = [2.0 if k == "quad" else 0.1 for k in kinds]
+    assert ScriptedRunner(cfg).tv_weights.tolist() == expected
+    assert cfg.to_dict()["tv_weight_by_kind"] == [["quad", 2.0]]
+    with pytest.raises(ValueError, match=r"TuneConfig\.tv_weight_by_kind"):
+        TuneConfig(target="pid-ff", tv_weight_by_kind=(("boat", 1.0),))

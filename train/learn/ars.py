@@ -89,8 +89,10 @@ __all__ = [
     "ArsConfig",
     "ArsResult",
     "EpisodeBatch",
+    "agent_tv_weights",
     "cli",
     "episode_cost",
+    "kind_weights",
     "train",
 ]
 
@@ -230,7 +232,7 @@ class ArsConfig:
         _check_real("tv_weight", self.tv_weight, -1e-300, MAX_TV_WEIGHT)
         _check_real("tv_scale", self.tv_scale, 0.0, 1e6)
         object.__setattr__(
-            self, "tv_weight_by_kind", _kind_weights(self.tv_weight_by_kind)
+            self, "tv_weight_by_kind", kind_weights(self.tv_weight_by_kind)
         )
         if not isinstance(self.normalize, bool):
             raise ValueError(f"ArsConfig.normalize: a bool, got {self.normalize!r}")
@@ -265,11 +267,7 @@ class ArsConfig:
 
     def tv_weights(self, scenario: Scenario) -> np.ndarray:
         """TV weight of every agent of ``scenario`` (N,), by its kind."""
-        by_kind = dict(self.tv_weight_by_kind)
-        return np.array(
-            [by_kind.get(a.kind, self.tv_weight) for a in scenario.agents],
-            dtype=np.float64,
-        )
+        return agent_tv_weights(scenario, self.tv_weight, self.tv_weight_by_kind)
 
     def learner_options(self) -> LearnerOptions:
         """The learner view of the policy (identified inverse on)."""
@@ -322,9 +320,23 @@ def _feature_scales(cfg: ArsConfig) -> tuple[tuple[str, float], ...]:
     return tuple(pairs)
 
 
-def _kind_weights(value: Any) -> tuple[tuple[str, float], ...]:
+def agent_tv_weights(
+    scenario: Scenario,
+    default: float,
+    by_kind: Sequence[tuple[str, float]],
+) -> np.ndarray:
+    """The cost's TV weight of every agent of ``scenario`` (N,): its kind's entry
+    of ``by_kind``, else ``default``."""
+    table = dict(by_kind)
+    return np.array(
+        [table.get(a.kind, default) for a in scenario.agents], dtype=np.float64
+    )
+
+
+def kind_weights(
+    value: Any, name: str = "ArsConfig.tv_weight_by_kind"
+) -> tuple[tuple[str, float], ...]:
     """Validated ``tv_weight_by_kind`` pairs (a tuple of (kind, weight >= 0))."""
-    name = "ArsConfig.tv_weight_by_kind"
     if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)):
         raise ValueError(f"{name}: a tuple of (kind, weight) pairs, got {value!r}")
     pairs: list[tuple[str, float]] = []

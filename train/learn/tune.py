@@ -40,7 +40,13 @@ from masenv.simulator.core import BatchedCore
 from masenv.simulator.leader import reference
 from train.common.outputs import RunDirectory, check_target
 from train.common.overrides import parse_value, split_assignment
-from train.learn.ars import DIVERGED_COST, EpisodeBatch, episode_cost
+from train.learn.ars import (
+    DIVERGED_COST,
+    EpisodeBatch,
+    agent_tv_weights,
+    episode_cost,
+    kind_weights,
+)
 from train.learn.random_search import ars_step
 from train.learn.tune_space import ROWS, TunedSpace, space_for
 
@@ -91,6 +97,9 @@ class TuneConfig:
         Episode length (s).
     tv_weight, tv_scale : float
         The cost's :math:`w_{TV}`, :math:`s_{TV}`.
+    tv_weight_by_kind : tuple of (str, float)
+        Per agent kind :math:`w_{TV}` (others use ``tv_weight``), as the ``ars``
+        row's option of that name: one objective for every tuned row.
     train_seed : int
         First training episode seed.
     val_seeds : tuple of int
@@ -111,6 +120,7 @@ class TuneConfig:
     horizon: float = 20.0
     tv_weight: float = 0.1
     tv_scale: float = 10.0
+    tv_weight_by_kind: tuple[tuple[str, float], ...] = ()
     train_seed: int = 1000
     val_seeds: tuple[int, ...] = (100, 101, 102, 103, 104)
     eval_every: int = 5
@@ -136,6 +146,11 @@ class TuneConfig:
         _check_real("horizon", self.horizon, 0.0, 1e4)
         _check_real("tv_weight", self.tv_weight, -1e-300, 1e3)
         _check_real("tv_scale", self.tv_scale, 0.0, 1e6)
+        object.__setattr__(
+            self,
+            "tv_weight_by_kind",
+            kind_weights(self.tv_weight_by_kind, "TuneConfig.tv_weight_by_kind"),
+        )
         vals = tuple(self.val_seeds)
         if not vals or len(set(vals)) != len(vals):
             raise ValueError("TuneConfig.val_seeds: distinct seeds, at least one")
@@ -184,6 +199,7 @@ class TuneConfig:
         """JSON data."""
         out = dataclasses.asdict(self)
         out["val_seeds"] = list(self.val_seeds)
+        out["tv_weight_by_kind"] = [list(p) for p in self.tv_weight_by_kind]
         return out
 
 
@@ -208,6 +224,9 @@ class ScriptedRunner:
         else:
             window = cfg.horizon / 2
         self.first = int(np.searchsorted(times, times[-1] - window - 1e-9))
+        self.tv_weights = agent_tv_weights(
+            self.scenario, cfg.tv_weight, cfg.tv_weight_by_kind
+        )
         self._cores: dict[int, BatchedCore] = {}
 
     def _core(self, n: int) -> BatchedCore:
@@ -242,7 +261,7 @@ class ScriptedRunner:
         div = np.array(core.diverged, dtype=bool)
         rms[div] = np.nan
         tv[div] = np.nan
-        cost = episode_cost(rms, tv, div, self.cfg.tv_weight, self.cfg.tv_scale)
+        cost = episode_cost(rms, tv, div, self.tv_weights, self.cfg.tv_scale)
         return EpisodeBatch(cost=cost, rms=rms, tv=tv, diverged=div)
 
 
