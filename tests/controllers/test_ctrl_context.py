@@ -113,6 +113,8 @@ def test_registry() -> None:
         "dsc",
         "pid",
         "atcbaic-adaptive-inverse",
+        "atcbaic-tuned",
+        "pid-ff",
     ]
     ctx = ControlContext.from_scenario(design_rate("default"))
     with pytest.raises(ValueError, match="unknown controller"):
