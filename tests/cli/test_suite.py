@@ -309,3 +309,39 @@ def test_suite_outputs_are_written_atomically_with_the_figure(tmp_path: Path) ->
     doc = _strict((out / "results.json").read_text())
     assert doc["conditions"][1]["rows"]["pid"]["team_rms"] is None  # nan -> null
     assert doc["run_id"]
+
+
+def test_tuned_rows_run_their_tuned_values_on_every_condition(
+    monkeypatch, tmp_path: Path
+) -> None:
+    """Regression: the suite ran ``atcbaic-tuned`` and ``pid-ff`` with their
+    specification constants (atcbaic-tuned equal to atcbaic on every condition);
+    each condition's bench now carries the values shipped for ``default``."""
+    from train.bench import suite_command
+    from train.bench.tuning import tuned_options
+
+    seen: dict[str, Any] = {}
+
+    def capture(cfg: suite_run.SuiteConfig) -> dict[str, Any]:
+        seen["cfg"] = cfg
+        raise SystemExit(0)
+
+    monkeypatch.setattr(suite_command, "run_suite", capture)
+    rows = ("atcbaic", "atcbaic-tuned", "pid-ff")
+    with pytest.raises(SystemExit):
+        main(
+            ["bench", "--suite", "heldout", "--controllers", ",".join(rows)]
+            + ["--out", str(tmp_path / "out")]
+        )
+    cfg = seen["cfg"]
+    paths, opts = tuned_options(rows, "default", {})
+    assert set(paths) == {"atcbaic-tuned", "pid-ff"}
+    assert dict(cfg.tuned) == paths
+    planned = suite_run.plan_suite(cfg)
+    assert [pc.condition.name for pc in planned] == list(NAMES)
+    for pc in planned:
+        assert pc.bench is not None
+        assert dict(pc.bench.tuned) == paths
+        for row in paths:
+            assert pc.bench.controller_options[row] == opts[row]
+        assert "atcbaic" not in pc.bench.controller_options

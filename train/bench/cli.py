@@ -194,8 +194,13 @@ def cli(args: argparse.Namespace) -> int:
         from train.bench.suite_command import run_suite_command
 
         seeds = seeds_from_args(args)
+        tuned = tuned_args([p for p in args.policy if is_tuned_dir(p)])
         return run_suite_command(
-            args, seeds, policy_args(args.policy), _option_args(args.set)
+            args,
+            seeds,
+            policy_args([p for p in args.policy if not is_tuned_dir(p)]),
+            _option_args(args.set),
+            tuned,
         )
     cfg = config_from_args(args)  # OptionError: one line via train.cli.main
     tasks = plan(cfg)

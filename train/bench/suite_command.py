@@ -9,8 +9,9 @@ from typing import Any
 
 from train.bench.settings import DEFAULT_CHUNK, BenchError
 from train.bench.suite_report import markdown, write
-from train.bench.suite_run import SuiteConfig, default_rows, run_suite
+from train.bench.suite_run import TRAINED_ON, SuiteConfig, default_rows, run_suite
 from train.bench.suites import get_suite
+from train.bench.tuning import tuned_options
 from train.common.outputs import check_target, figures_skip_reason
 
 __all__ = ["run_suite_command", "suite_config"]
@@ -24,8 +25,16 @@ def suite_config(
     seeds: tuple[tuple[int, ...], str],
     policies: dict[str, str],
     options: dict[str, dict[str, Any]],
+    given_tuned: dict[str, str] | None = None,
 ) -> SuiteConfig:
-    """A checked :class:`SuiteConfig` from ``masenv bench --suite`` arguments."""
+    """A checked :class:`SuiteConfig` from ``masenv bench --suite`` arguments.
+
+    A tuned row (``atcbaic-tuned``, ``pid-ff``) runs, on every condition, the
+    values tuned on the suite's training scenario (its shipped ``tuned.json``, or
+    a ``--policy`` tuning run), never its specification constants; a ``--set`` of
+    the row wins over the file, as in the bench.
+    """
+    given_tuned = {} if given_tuned is None else given_tuned
     try:
         get_suite(args.suite)
     except ValueError as exc:
@@ -43,9 +52,13 @@ def suite_config(
     else:
         names = args.controllers
         rows = tuple(c.strip() for c in names.split(",") if c.strip())
-    unused = sorted(set(policies) - set(rows))
+    unused = sorted((set(policies) | set(given_tuned)) - set(rows))
     if unused:
         raise BenchError(f"bundles for {unused}, which are not benchmarked", "--policy")
+    tuned_paths, tuned_opts = tuned_options(rows, TRAINED_ON, given_tuned)
+    options = dict(options)
+    for row, opts in tuned_opts.items():  # a --set of the row wins over its file
+        options[row] = {**opts, **options.get(row, {})}
     seed_list, seeds_text = seeds
     check_target(args.out)
     return SuiteConfig(
@@ -55,6 +68,7 @@ def suite_config(
         horizon=args.horizon,
         chunk_size=args.chunk_size,
         policies=policies,
+        tuned=tuned_paths,
         controller_options=options,
         out=args.out,
         figures=not args.no_figures,
@@ -78,9 +92,10 @@ def run_suite_command(
     seeds: tuple[tuple[int, ...], str],
     policies: dict[str, str],
     options: dict[str, dict[str, Any]],
+    tuned: dict[str, str] | None = None,
 ) -> int:
     """Run the suite, write its outputs, print its table; return the exit code."""
-    cfg = suite_config(args, seeds, policies, options)
+    cfg = suite_config(args, seeds, policies, options, tuned)
     figures = cfg.figures
     if figures and (reason := figures_skip_reason()) is not None:
         print(f"masenv bench: figure skipped: {reason}", file=sys.stderr)

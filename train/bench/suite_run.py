@@ -51,8 +51,11 @@ TRAINED_ON = "default"
 
 
 def default_rows() -> tuple[str, ...]:
-    """The scripted rows, then every learned row with a shipped ``default`` bundle."""
-    return (*SCRIPTED_ROWS, *available_learned(TRAINED_ON))
+    """The scripted rows, the tuned rows with shipped values, then every learned
+    row with a shipped ``default`` bundle."""
+    from train.bench.tuning import shipped_tuned
+
+    return (*SCRIPTED_ROWS, *shipped_tuned(TRAINED_ON), *available_learned(TRAINED_ON))
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
@@ -60,7 +63,8 @@ class SuiteConfig:
     """Settings of one suite run (each condition then is one :class:`BenchConfig`).
 
     ``policies`` map a learned row to its bundle (default: the shipped ``default``
-    bundle); ``controller_options`` are the scripted rows' ``--set`` overrides.
+    bundle); ``tuned`` maps a tuned row to the ``tuned.json`` whose values
+    ``controller_options`` carry (with the scripted rows' ``--set`` overrides).
     """
 
     suite: str = "heldout"
@@ -69,6 +73,7 @@ class SuiteConfig:
     horizon: float = 40.0
     chunk_size: int = DEFAULT_CHUNK
     policies: Mapping[str, str] = field(default_factory=dict)
+    tuned: Mapping[str, str] = field(default_factory=dict)
     controller_options: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     out: str = "results"
     figures: bool = True
@@ -145,6 +150,7 @@ def plan_suite(cfg: SuiteConfig) -> list[PlannedCondition]:
                 horizon=cfg.horizon,
                 chunk_size=cfg.chunk_size,
                 policies={r: bundles[r][0] for r in rows if r in bundles},
+                tuned={r: p for r, p in cfg.tuned.items() if r in rows},
                 controller_options={
                     k: dict(v) for k, v in cfg.controller_options.items() if k in rows
                 },
