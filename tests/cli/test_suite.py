@@ -328,19 +328,9 @@ def test_tuned_rows_run_their_tuned_values_on_every_condition(
 
     monkeypatch.setattr(suite_command, "run_suite", capture)
     rows = ("atcbaic", "atcbaic-tuned", "pid-ff")
+    argv = ["bench", "--suite", "heldout", "--controllers", ",".join(rows)]
     with pytest.raises(SystemExit):
-        out = str(tmp_path / "out")
-        main(
-            [
-                "bench",
-                "--suite",
-                "heldout",
-                "--controllers",
-                ",".join(rows),
-                "--out",
-                out,
-            ]
-        )
+        main([*argv, "--out", str(tmp_path / "out")])
     cfg = seen["cfg"]
     paths, opts = tuned_options(rows, "default", {})
     assert set(paths) == {"atcbaic-tuned", "pid-ff"}
