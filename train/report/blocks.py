@@ -94,6 +94,8 @@ BLOCKS: tuple[ReportBlock, ...] = (
         ),
     ),
     # the backlash study (docs/backlash.md): every shipped row of the scenario
+    # docs/performance.md: every default speed case side by side in one process
+    ReportBlock("speed", ("speed",)),
     ReportBlock(
         "bench-backlash-unknown",
         ("bench", "--scenario", "backlash-unknown", "--decompose"),
