@@ -276,6 +276,24 @@ def _add_speed(sub: SubParsers) -> None:
     p.set_defaults(handler=_run_speed)
 
 
+def speed_command(args: argparse.Namespace) -> str:
+    """The ``masenv speed`` command line of ``args``, without where it writes
+    (``--out``, ``--json``): what a run directory's manifest records."""
+    parts = [
+        "masenv speed",
+        f"--repeats {args.repeats}",
+        f"--seconds {args.seconds:g}",
+        f"--batch {args.batch}",
+        f"--scenario {shlex.quote(args.scenario)}",
+        f"--memory-steps {args.memory_steps}",
+    ]
+    if args.cases:
+        parts.append("--cases " + ",".join(args.cases))
+    if args.ppo:
+        parts.append("--ppo")
+    return " ".join(parts)
+
+
 def _run_speed(args: argparse.Namespace) -> int:
     from train.speed.command import run_speed
     from train.speed.markdown import format_markdown
@@ -315,7 +333,7 @@ def _run_speed(args: argparse.Namespace) -> int:
         write_file_atomic(path, data)
         print(f"\nwrote {path}")
     if out is not None:
-        command = "masenv " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+        command = speed_command(args)
         with RunDirectory(out, "speed", command=command) as run_dir:
             (run_dir.path / "results.md").write_text(text + "\n")
             (run_dir.path / "results.json").write_text(data)

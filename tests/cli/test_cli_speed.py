@@ -183,6 +183,13 @@ def test_speed_out_directory_holds_what_was_printed(
     assert "| case | env-steps/s (median) |" in text
     assert list(json.loads((out / "results.json").read_text())["cases"]) == ["floor"]
     assert not [p for p in tmp_path.iterdir() if p.name.startswith(".")]
+    # the manifest records the command, not where it wrote (no machine path)
+    manifest = json.loads((out / "masenv-run.json").read_text())
+    assert manifest["command"] == (
+        "masenv speed --repeats 1 --seconds 0.05 --batch 1024 --scenario default "
+        "--memory-steps 0 --cases floor"
+    )
+    assert str(tmp_path) not in (out / "masenv-run.json").read_text()
 
 
 def test_speed_out_is_checked_before_the_run(tmp_path: Path) -> None:
