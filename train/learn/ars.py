@@ -81,7 +81,7 @@ from masenv.simulator.core import BatchedCore
 from masenv.simulator.leader import reference
 from train.common.outputs import RunDirectory, check_target
 from train.common.overrides import parse_value, split_assignment
-from train.learn.random_search import ars_step
+from train.learn.random_search import ars_step, check_config_int, check_config_real
 
 __all__ = [
     "DEFAULT_FEATURES",
@@ -121,18 +121,11 @@ MAX_FEATURE_SCALE = 1e6
 
 
 def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ValueError(f"ArsConfig.{name}: an int >= {low}, got {value!r}")
-    if high is not None and value > high:
-        raise ValueError(f"ArsConfig.{name}: an int <= {high}, got {value!r}")
+    check_config_int("ArsConfig", name, value, low, high)
 
 
 def _check_real(name: str, value: Any, low: float, high: float) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not (ok and math.isfinite(value) and low < value <= high):
-        raise ValueError(
-            f"ArsConfig.{name}: a number in ({low:g}, {high:g}], got {value!r}"
-        )
+    check_config_real("ArsConfig", name, value, low, high)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)

@@ -19,12 +19,14 @@ them as one batch of the core or one batch each.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-__all__ = ["SearchStep", "ars_step"]
+__all__ = ["SearchStep", "ars_step", "check_config_int", "check_config_real"]
 
 #: Signs of the two perturbations of a direction: theta + nu delta, theta - nu delta.
 _SIGNS = np.array([1.0, -1.0])
@@ -79,3 +81,26 @@ def ars_step(
         grad = ((used[:, 0] - used[:, 1])[:, None] * delta[order]).sum(axis=0)
         theta = theta + step / (top * sigma) * grad
     return SearchStep(theta=theta, rewards=r, used=order)
+
+
+def check_config_int(
+    owner: str, name: str, value: Any, low: int, high: int | None = None
+) -> None:
+    """``ValueError`` naming ``owner.name`` unless ``value`` is an int in
+    ``[low, high]`` (bools refused): the search configs' integer fields."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < low:
+        raise ValueError(f"{owner}.{name}: an int >= {low}, got {value!r}")
+    if high is not None and value > high:
+        raise ValueError(f"{owner}.{name}: an int <= {high}, got {value!r}")
+
+
+def check_config_real(
+    owner: str, name: str, value: Any, low: float, high: float
+) -> None:
+    """``ValueError`` naming ``owner.name`` unless ``value`` is a finite number in
+    ``(low, high]``: the search configs' real fields."""
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+    if not (ok and math.isfinite(value) and low < value <= high):
+        raise ValueError(
+            f"{owner}.{name}: a number in ({low:g}, {high:g}], got {value!r}"
+        )

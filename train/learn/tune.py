@@ -47,7 +47,7 @@ from train.learn.ars import (
     episode_cost,
     kind_weights,
 )
-from train.learn.random_search import ars_step
+from train.learn.random_search import ars_step, check_config_int, check_config_real
 from train.learn.tune_space import ROWS, TunedSpace, space_for
 
 __all__ = ["TUNED_FILE", "TuneConfig", "TuneResult", "cli", "tune"]
@@ -59,18 +59,11 @@ MAX_BUDGET = 1e7
 
 
 def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ValueError(f"TuneConfig.{name}: an int >= {low}, got {value!r}")
-    if high is not None and value > high:
-        raise ValueError(f"TuneConfig.{name}: an int <= {high}, got {value!r}")
+    check_config_int("TuneConfig", name, value, low, high)
 
 
 def _check_real(name: str, value: Any, low: float, high: float) -> None:
-    ok = isinstance(value, (int, float)) and not isinstance(value, bool)
-    if not (ok and math.isfinite(value) and low < value <= high):
-        raise ValueError(
-            f"TuneConfig.{name}: a number in ({low:g}, {high:g}], got {value!r}"
-        )
+    check_config_real("TuneConfig", name, value, low, high)
 
 
 @dataclass(frozen=True, slots=True, kw_only=True)
