@@ -99,8 +99,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         Exit code: 0 on success, 2 on usage errors (argparse's own usage errors
         raise :class:`SystemExit` with code 2).
     """
+    from train.common.provenance import ARGV_ATTR
+
     parser = build_parser()
-    args = parser.parse_args(argv)
+    given = list(sys.argv[1:] if argv is None else argv)
+    args = parser.parse_args(given)
+    setattr(args, ARGV_ATTR, tuple(given))
     handler = getattr(args, "handler", None)
     if handler is None:
         parser.print_help(sys.stderr)
@@ -435,6 +439,23 @@ def _add_report(sub: SubParsers) -> None:
         description="Run the command of every generated table (bench, speed), store "
         "its output under docs/report/NAME/ and rewrite the marked blocks of "
         "README.md and docs/*.md; --check compares without running.",
+    )
+    add_arguments(p)
+    p.set_defaults(handler=cli)
+
+
+# -------------------------------------------------------------------------- models
+@register_command
+def _add_models(sub: SubParsers) -> None:
+    from train.ship.command import add_arguments, cli
+
+    p = sub.add_parser(
+        "models",
+        help="list, check or re-make the shipped models (then the README tables)",
+        description="Every directory of models/ has one training command in "
+        "train/ship/manifest.py. `remake` runs them, installs each result "
+        "atomically with a generated PROVENANCE.md, then runs `masenv report`; "
+        "`check` verifies that models/ and the manifest agree.",
     )
     add_arguments(p)
     p.set_defaults(handler=cli)

@@ -92,8 +92,22 @@ def _writable_ancestor(path: Path, option: str) -> None:
         raise ValueError(f"{option}: cannot write into {probe}")
 
 
-def check_target(target: str | os.PathLike[str], option: str = "--out") -> Path:
+def check_target(
+    target: str | os.PathLike[str],
+    option: str = "--out",
+    adopt: tuple[str, ...] = (),
+) -> Path:
     """Check an output directory before any work; return it as a :class:`Path`.
+
+    Parameters
+    ----------
+    target : str or path-like
+        The directory.
+    option : str
+        Option name used in error messages.
+    adopt : tuple of str
+        File names that make a directory without a manifest replaceable too (a
+        shipped model directory made before manifests: ``policy.json``).
 
     Raises
     ------
@@ -115,16 +129,17 @@ def check_target(target: str | os.PathLike[str], option: str = "--out") -> Path:
     parent = path.parent
     if parent.is_dir() and os.access(parent, os.W_OK | os.X_OK):
         with _commit_lock(path):
-            return _check_target(path, option)
-    return _check_target(path, option)
+            return _check_target(path, option, adopt)
+    return _check_target(path, option, adopt)
 
 
-def _check_target(path: Path, option: str) -> Path:
+def _check_target(path: Path, option: str, adopt: tuple[str, ...] = ()) -> Path:
     """The checks of :func:`check_target` on an expanded path (no lock taken)."""
     if path.exists() or path.is_symlink():
         if not path.is_dir():
             raise ValueError(f"{option}: {path} exists and is not a directory")
-        if any(path.iterdir()) and not (path / MANIFEST).is_file():
+        known = (MANIFEST, *adopt)
+        if any(path.iterdir()) and not any((path / f).is_file() for f in known):
             raise ValueError(
                 f"{option}: {path} is a non-empty directory that no masenv run wrote "
                 f"(no {MANIFEST}); choose a new directory or empty it"
@@ -253,6 +268,8 @@ class RunDirectory:
     provenance : mapping, optional
         The provenance record stored in the manifest (default: taken when the
         manifest is written; a caller writing many directories passes one).
+    adopt : tuple of str, optional
+        See :func:`check_target`.
 
     Examples
     --------
@@ -273,8 +290,10 @@ class RunDirectory:
         run_id: str | None = None,
         option: str = "--out",
         provenance: Mapping[str, Any] | None = None,
+        adopt: tuple[str, ...] = (),
     ) -> None:
-        self.target = check_target(target, option)
+        self.adopt = adopt
+        self.target = check_target(target, option, adopt)
         self.provenance = provenance
         self.option = option
         self.kind = kind
@@ -348,7 +367,7 @@ class RunDirectory:
         (self.path / MANIFEST).write_text(json.dumps(self.manifest(), indent=1) + "\n")
         old = self.target.parent / f".{self.target.name}.old-{self.run_id}"
         with _signals_held(), _commit_lock(self.target):
-            _check_target(self.target, self.option)
+            _check_target(self.target, self.option, self.adopt)
             replaced = self.target.exists()
             try:
                 if replaced:

@@ -19,15 +19,18 @@ import hashlib
 import importlib.metadata
 import os
 import platform
+import shlex
 import subprocess
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 __all__ = [
+    "ARGV_ATTR",
     "REPO_ROOT",
     "SOURCE_PACKAGES",
     "VERSIONED",
+    "command_line",
     "git",
     "provenance",
     "source_files",
@@ -37,6 +40,9 @@ __all__ = [
 
 #: The checkout: the directory that holds ``masenv/``, ``controllers/``, ...
 REPO_ROOT = Path(__file__).resolve().parents[2]
+#: Attribute of the parsed arguments that holds the ``masenv`` argv
+#: (:func:`train.cli.main` sets it; :func:`command_line` reads it).
+ARGV_ATTR = "masenv_argv"
 #: First-party packages whose every ``.py`` file is hashed.
 SOURCE_PACKAGES = ("masenv", "controllers", "agents", "train")
 #: Distributions whose versions are recorded (``None`` when not installed).
@@ -140,3 +146,24 @@ def provenance(command: str | None = None) -> dict[str, Any]:
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
         f"Python {platform.python_version()}",
     }
+
+
+def command_line(args: Any) -> str:
+    """The command line a parsed ``masenv`` call came from, re-typable in a shell.
+
+    Parameters
+    ----------
+    args : argparse.Namespace
+        Arguments parsed by :func:`train.cli.main` (which records the argv it was
+        given, not the process's ``sys.argv``: a call from Python records its own).
+
+    Returns
+    -------
+    str
+        ``masenv`` and the arguments, each quoted for a POSIX shell
+        (:func:`shlex.join`), so ``--set 'key={"a": 1}'`` survives a copy and paste.
+    """
+    argv = getattr(args, ARGV_ATTR, None)
+    if argv is None:
+        return ""
+    return shlex.join(("masenv", *argv))

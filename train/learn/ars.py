@@ -81,6 +81,7 @@ from masenv.simulator.core import BatchedCore
 from masenv.simulator.leader import reference
 from train.common.outputs import RunDirectory, check_target
 from train.common.overrides import parse_value, split_assignment
+from train.common.provenance import command_line
 from train.learn.random_search import ars_step, check_config_int, check_config_real
 
 __all__ = [
@@ -687,7 +688,7 @@ def cli(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args)
     out = check_target(args.out or f"runs/{cfg.scenario}-ars")
-    command = "masenv " + " ".join(sys.argv[1:]) if sys.argv else None
+    command = command_line(args) or None
     # everything (checkpoints too) is staged and committed as one run directory
     with RunDirectory(out, "train", command=command or "") as run:
         ckpt_dir = run.path / "checkpoints"

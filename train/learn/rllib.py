@@ -101,7 +101,7 @@ from masenv.clients.learner_view import LearnerOptions
 from masenv.simulator.config import AGENT_KINDS, Scenario
 from masenv.simulator.core import BatchedCore
 from train.common.outputs import RunDirectory, check_target
-from train.common.provenance import provenance
+from train.common.provenance import command_line, provenance
 from train.learn.config import TrainConfig, config_from_args, config_to_dict
 from train.learn.rllib_config import RllibSettings, settings_from_args
 from train.learn.selection import is_better, write_eval_csv
@@ -820,9 +820,7 @@ def cli(args: argparse.Namespace) -> int:
             "(export PYTHONHASHSEED=0; see train.learn.rllib)",
             file=sys.stderr,
         )
-    res = main(
-        cfg, rl, command="masenv " + " ".join(sys.argv[1:]) if sys.argv else None
-    )
+    res = main(cfg, rl, command=command_line(args) or None)
     print(
         f"masenv train {cfg.kind} --engine rllib on {cfg.scenario}: {res.timesteps} "
         f"agent steps in {res.learn_s:.1f} s learn / {res.wall_s:.1f} s total "

@@ -31,7 +31,6 @@ import json
 import math
 import platform
 import shutil
-import sys
 import time
 from collections.abc import Sequence
 from pathlib import Path
@@ -52,6 +51,7 @@ from agents.sb3_build import build_ppo, critic_only, make_vec_env
 from agents.sb3_policy import BUNDLE_FILES, LearnedPolicy
 from masenv.simulator.config import Scenario
 from train.common.outputs import RunDirectory, check_target
+from train.common.provenance import command_line
 from train.learn.config import (
     SAC_ALGORITHM,
     PPOConfig,
@@ -493,7 +493,7 @@ def cli(args: argparse.Namespace) -> int:
     cfg = config_from_args(args)
     if args.out is None and not any(s.startswith("out=") for s in args.set):
         cfg = dataclasses.replace(cfg, out=f"runs/{cfg.scenario}-{cfg.kind}")
-    res = main(cfg, command="masenv " + " ".join(sys.argv[1:]) if sys.argv else None)
+    res = main(cfg, command=command_line(args) or None)
     print(
         f"masenv train {cfg.kind} on {cfg.scenario}: {res.timesteps} timesteps in "
         f"{res.learn_s:.1f} s learn / {res.wall_s:.1f} s total "

@@ -23,7 +23,6 @@ import argparse
 import dataclasses
 import json
 import math
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -40,6 +39,7 @@ from masenv.simulator.core import BatchedCore
 from masenv.simulator.leader import reference
 from train.common.outputs import RunDirectory, check_target
 from train.common.overrides import parse_value, split_assignment
+from train.common.provenance import command_line
 from train.learn.ars import (
     DIVERGED_COST,
     EpisodeBatch,
@@ -442,7 +442,7 @@ def cli(args: argparse.Namespace) -> int:
 
     cfg = config_from_args(args)
     out = check_target(args.out or f"runs/{cfg.scenario}-{ROWS[cfg.target]}")
-    command = "masenv " + " ".join(sys.argv[1:]) if sys.argv else ""
+    command = command_line(args)
     with RunDirectory(out, "tune", command=command) as rd:
         ckpt = rd.path / "checkpoints"
 
