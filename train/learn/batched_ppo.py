@@ -454,6 +454,12 @@ def ppo_loss(
     return -(surr * weight).sum() / weight.sum().clamp_min(1.0)
 
 
+def _rows(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
+    """``x[idx]`` along the first axis (``index_select``: a plain row copy, about
+    3x faster than advanced indexing on CPU)."""
+    return torch.index_select(x, 0, idx)
+
+
 def _gaussian_logp(
     act: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
 ) -> torch.Tensor:
@@ -526,7 +532,10 @@ class BatchedPPO:
         self._critic_scale = torch.ones(self.critic_dim)
         params = [q for q in self.actor.parameters() if q.requires_grad]
         params += list(self.critic.parameters())
-        self.optimizer = torch.optim.Adam(params, lr=cfg.learning_rate, eps=1e-5)
+        # foreach: one fused kernel per moment over all tensors (the same arithmetic)
+        self.optimizer = torch.optim.Adam(
+            params, lr=cfg.learning_rate, eps=1e-5, foreach=True
+        )
         # reward scale: running std of the discounted return of every agent stream
         self.ret_stats = RunningStats(1)
         self._ret = np.zeros((cfg.num_envs, n))
@@ -709,33 +718,35 @@ class BatchedPPO:
         size = max(1, total // cfg.minibatches)
         log: dict[str, float] = {"policy": 0.0, "value": 0.0, "caps": 0.0}
         count = 0
+        params = [q for g in self.optimizer.param_groups for q in g["params"]]
         for _ in range(cfg.epochs):
             perm = torch.randperm(total, generator=self.gen)
             for start in range(0, total - size + 1, size):
                 idx = perm[start : start + size]
-                mean = self.actor(flat["obs"][idx])
-                logp = _gaussian_logp(flat["act"][idx], mean, self.actor.log_std)
-                a = adv_f[idx]
+                mean = self.actor(_rows(flat["obs"], idx))
+                logp = _gaussian_logp(_rows(flat["act"], idx), mean, self.actor.log_std)
+                a = _rows(adv_f, idx)
                 a = (a - a.mean()) / (a.std() + 1e-8)
                 pl = ppo_loss(
-                    logp, flat["logp"][idx], a, flat["weight"][idx], cfg.clip_range
+                    logp,
+                    _rows(flat["logp"], idx),
+                    a,
+                    _rows(flat["weight"], idx),
+                    cfg.clip_range,
                 )
-                v = self._value_t(flat["cin"][idx])
-                vl = ((v - target_f[idx]) ** 2).mean()
+                v = self._value_t(_rows(flat["cin"], idx))
+                vl = ((v - _rows(target_f, idx)) ** 2).mean()
                 ent = (self.actor.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
                 loss = pl + cfg.vf_coef * vl - cfg.ent_coef * ent
                 caps = torch.zeros(())
                 if cfg.caps_temporal > 0:
-                    nxt = self.actor(flat["next_obs"][idx])
-                    cont = (~flat["done"][idx]).float()[:, None]
+                    nxt = self.actor(_rows(flat["next_obs"], idx))
+                    cont = (~_rows(flat["done"], idx)).float()[:, None]
                     caps = (((nxt - mean) ** 2) * cont).sum(-1).mean()
                     loss = loss + cfg.caps_temporal * caps
                 self.optimizer.zero_grad(set_to_none=True)
                 loss.backward()
-                torch.nn.utils.clip_grad_norm_(
-                    [q for g in self.optimizer.param_groups for q in g["params"]],
-                    cfg.max_grad_norm,
-                )
+                torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
                 self.optimizer.step()
                 log["policy"] += pl.item()
                 log["value"] += vl.item()
