@@ -97,6 +97,7 @@ from masenv.simulator.core import BatchedCore
 from masenv.simulator.layout import StateLayout
 from masenv.simulator.leader import reference
 from train.learn.config import LEARNER_PRESET, TEST_SEEDS
+from train.learn.halves import Halves
 
 __all__ = [
     "CRITICS",
@@ -211,7 +212,9 @@ class BatchedPPOConfig:
     max_neighbours : int
         Neighbour slots of the policy input.
     threads : int
-        ``torch.set_num_threads`` during training.
+        CPU threads: from 2 on, the actor's and the critic's halves of every
+        minibatch run side by side (:mod:`train.learn.halves`) with
+        ``threads // 2`` torch intra-op threads each; the result is the same.
     seed, seed_offset : int
         Run seed; copy b is seeded ``seed_offset + seed + b``.
     eval_seeds : tuple of int
@@ -496,7 +499,9 @@ class BatchedPPO:
         if not isinstance(config, BatchedPPOConfig):
             raise TypeError("BatchedPPO.config: expected BatchedPPOConfig")
         cfg = self.config = config
-        torch.set_num_threads(cfg.threads)
+        # from 2 threads on: the update's halves side by side (train.learn.halves)
+        torch.set_num_threads(max(1, cfg.threads // 2))
+        self._halves = Halves(cfg.threads >= 2)
         self.scenario = scn = training_scenario(cfg)
         real = learner_view(BatchedCore(scn, cfg.num_envs), cfg.options)
         names = cfg.policy_entries or default_entries(cfg.kind, real)
@@ -719,38 +724,49 @@ class BatchedPPO:
         log: dict[str, float] = {"policy": 0.0, "value": 0.0, "caps": 0.0}
         count = 0
         params = [q for g in self.optimizer.param_groups for q in g["params"]]
+
+        def actor_half(idx: torch.Tensor) -> tuple[float, float]:
+            # the policy terms of the loss and their gradients (actor parameters)
+            mean = self.actor(_rows(flat["obs"], idx))
+            logp = _gaussian_logp(_rows(flat["act"], idx), mean, self.actor.log_std)
+            a = _rows(adv_f, idx)
+            a = (a - a.mean()) / (a.std() + 1e-8)
+            pl = ppo_loss(
+                logp,
+                _rows(flat["logp"], idx),
+                a,
+                _rows(flat["weight"], idx),
+                cfg.clip_range,
+            )
+            ent = (self.actor.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
+            loss = pl - cfg.ent_coef * ent
+            caps = torch.zeros(())
+            if cfg.caps_temporal > 0:
+                nxt = self.actor(_rows(flat["next_obs"], idx))
+                cont = (~_rows(flat["done"], idx)).float()[:, None]
+                caps = (((nxt - mean) ** 2) * cont).sum(-1).mean()
+                loss = loss + cfg.caps_temporal * caps
+            loss.backward()
+            return pl.item(), caps.item()
+
+        def critic_half(idx: torch.Tensor) -> float:
+            # the value term and its gradients (critic parameters only)
+            v = self._value_t(_rows(flat["cin"], idx))
+            vl = ((v - _rows(target_f, idx)) ** 2).mean()
+            (cfg.vf_coef * vl).backward()
+            return vl.item()
+
         for _ in range(cfg.epochs):
             perm = torch.randperm(total, generator=self.gen)
             for start in range(0, total - size + 1, size):
                 idx = perm[start : start + size]
-                mean = self.actor(_rows(flat["obs"], idx))
-                logp = _gaussian_logp(_rows(flat["act"], idx), mean, self.actor.log_std)
-                a = _rows(adv_f, idx)
-                a = (a - a.mean()) / (a.std() + 1e-8)
-                pl = ppo_loss(
-                    logp,
-                    _rows(flat["logp"], idx),
-                    a,
-                    _rows(flat["weight"], idx),
-                    cfg.clip_range,
-                )
-                v = self._value_t(_rows(flat["cin"], idx))
-                vl = ((v - _rows(target_f, idx)) ** 2).mean()
-                ent = (self.actor.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
-                loss = pl + cfg.vf_coef * vl - cfg.ent_coef * ent
-                caps = torch.zeros(())
-                if cfg.caps_temporal > 0:
-                    nxt = self.actor(_rows(flat["next_obs"], idx))
-                    cont = (~_rows(flat["done"], idx)).float()[:, None]
-                    caps = (((nxt - mean) ** 2) * cont).sum(-1).mean()
-                    loss = loss + cfg.caps_temporal * caps
                 self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
+                (pl, caps), vl = self._halves.run(actor_half, critic_half, idx)
                 torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
                 self.optimizer.step()
-                log["policy"] += pl.item()
-                log["value"] += vl.item()
-                log["caps"] += caps.item()
+                log["policy"] += pl
+                log["value"] += vl
+                log["caps"] += caps
                 count += 1
         if cfg.input_norm == "running":
             self.input_stats.update(flat["obs"].numpy())
