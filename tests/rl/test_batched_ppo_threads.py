@@ -140,3 +140,19 @@ def test_halves_copy_carries_the_setting_not_the_thread() -> None:
     assert twin.parallel
     got = twin.run(threading.get_ident, threading.get_ident)
     assert got[1] != threading.get_ident()
+
+
+def test_halves_submit_queues_on_the_helper_or_runs_now() -> None:
+    calls: list[int] = []
+
+    def record(x: int) -> int:
+        calls.append(x)
+        return threading.get_ident()
+
+    now = Halves(False).submit(record, 1)
+    assert calls == [1]
+    assert now.result() == threading.get_ident()
+    h = Halves(True)
+    later = [h.submit(record, i) for i in (2, 3)]
+    assert [f.result() != threading.get_ident() for f in later] == [True, True]
+    assert calls == [1, 2, 3]  # in submission order

@@ -98,6 +98,7 @@ from masenv.simulator.layout import StateLayout
 from masenv.simulator.leader import reference
 from train.learn.config import LEARNER_PRESET, TEST_SEEDS
 from train.learn.halves import Halves
+from train.learn.ppo_algebra import gae, gaussian_logp, ppo_loss, rows
 
 __all__ = [
     "CRITICS",
@@ -399,77 +400,6 @@ class RunningStats:
         return np.maximum(np.sqrt(self.var + VAR_EPS), MIN_INPUT_SCALE)
 
 
-# ------------------------------------------------------------------ the algebra
-def gae(
-    reward: torch.Tensor,
-    value: torch.Tensor,
-    next_value: torch.Tensor,
-    done: torch.Tensor,
-    terminated: torch.Tensor,
-    gamma: float,
-    lam: float,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Generalised advantage estimates and value targets, time axis first.
-
-    Parameters
-    ----------
-    reward, value, next_value : Tensor, shape (T, M)
-        r_t, V(s_t) and V(s_{t+1}) (the true next observation, also at an episode
-        end).
-    done, terminated : Tensor, shape (T, M), bool
-        The episode ended after step t (any reason); it ended by termination
-        (no bootstrap).
-    gamma, lam : float
-        Discount and GAE lambda.
-
-    Returns
-    -------
-    advantage, target : Tensor, shape (T, M)
-        ``A_t`` and ``A_t + V(s_t)``.
-    """
-    keep = 1.0 - terminated.to(reward.dtype)
-    cont = 1.0 - done.to(reward.dtype)
-    delta = reward + gamma * keep * next_value - value
-    adv = torch.zeros_like(reward)
-    last = torch.zeros_like(reward[0])
-    for t in range(reward.shape[0] - 1, -1, -1):
-        last = delta[t] + gamma * lam * cont[t] * last
-        adv[t] = last
-    return adv, adv + value
-
-
-def ppo_loss(
-    logp: torch.Tensor,
-    old_logp: torch.Tensor,
-    advantage: torch.Tensor,
-    weight: torch.Tensor,
-    clip_range: float,
-) -> torch.Tensor:
-    """Clipped surrogate loss ``-mean_w min(rho A, clip(rho, 1 +- eps) A)``.
-
-    ``weight`` (0 or 1 per sample) masks samples out of the mean.
-    """
-    ratio = torch.exp(logp - old_logp)
-    surr = torch.minimum(
-        ratio * advantage,
-        torch.clamp(ratio, 1.0 - clip_range, 1.0 + clip_range) * advantage,
-    )
-    return -(surr * weight).sum() / weight.sum().clamp_min(1.0)
-
-
-def _rows(x: torch.Tensor, idx: torch.Tensor) -> torch.Tensor:
-    """``x[idx]`` along the first axis (``index_select``: a plain row copy, about
-    3x faster than advanced indexing on CPU)."""
-    return torch.index_select(x, 0, idx)
-
-
-def _gaussian_logp(
-    act: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
-) -> torch.Tensor:
-    z = (act - mean) / torch.exp(log_std)
-    return (-0.5 * z * z - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-
-
 # ------------------------------------------------------------------ the trainer
 def training_scenario(cfg: BatchedPPOConfig) -> Scenario:
     """``cfg.scenario`` with the run's episode length and initial jitter."""
@@ -597,9 +527,10 @@ class BatchedPPO:
         self._started = True
 
     def _value(self, cin: np.ndarray) -> torch.Tensor:
-        x = torch.from_numpy(np.ascontiguousarray(cin, dtype=np.float32))
-        z = torch.clamp((x - self._critic_loc) / self._critic_scale, -10.0, 10.0)
-        return self.critic(z).squeeze(-1)
+        # no_grad here: the helper thread does not inherit the caller's grad mode
+        with torch.no_grad():
+            x = torch.from_numpy(np.ascontiguousarray(cin, dtype=np.float32))
+            return self._value_t(x)
 
     def _refresh_critic_scales(self) -> None:
         if self.config.input_norm == "none":
@@ -637,15 +568,17 @@ class BatchedPPO:
         with torch.no_grad():
             std = torch.exp(self.actor.log_std)
             obs_t = torch.from_numpy(self._pin.reshape(m, p))
-            value = self._value(self._cin.reshape(m, -1))
+            # values are only stored: on the helper thread, if any (train.learn.halves)
+            value = self._halves.submit(self._value, self._cin.reshape(m, -1))
+            values, next_values = [], []
             for t in range(t_len):
                 mean = self.actor(obs_t)
                 act = mean + std * torch.randn(mean.shape, generator=self.gen)
                 buf["obs"][t] = obs_t
                 buf["cin"][t] = torch.from_numpy(self._cin.reshape(m, -1))
                 buf["act"][t] = act
-                buf["logp"][t] = _gaussian_logp(act, mean, self.actor.log_std)
-                buf["value"][t] = value
+                buf["logp"][t] = gaussian_logp(act, mean, self.actor.log_std)
+                values.append(value)
                 if cfg.mask_seconds > 0:
                     early = np.repeat(self._k * env_dt < cfg.mask_seconds, n)
                     buf["weight"][t] = torch.from_numpy(~early).float()
@@ -661,8 +594,8 @@ class BatchedPPO:
                 pin = self.binding.build(raw)
                 cin = self._critic_input(pin)
                 next_obs = torch.from_numpy(pin.reshape(m, p))
-                next_value = self._value(cin.reshape(m, -1))
-                buf["next_value"][t] = next_value
+                next_value = self._halves.submit(self._value, cin.reshape(m, -1))
+                next_values.append(next_value)
                 if caps:
                     buf["next_obs"][t] = next_obs
                 buf["reward"][t] = torch.from_numpy(rew.reshape(m)).float()
@@ -676,10 +609,13 @@ class BatchedPPO:
                     pin = self.binding.build(raw)
                     cin = self._critic_input(pin)
                     next_obs = torch.from_numpy(pin.reshape(m, p))
-                    value = self._value(cin.reshape(m, -1))
+                    value = self._halves.submit(self._value, cin.reshape(m, -1))
                 else:
                     value = next_value
                 self._pin, self._cin, obs_t = pin, cin, next_obs
+            for t in range(t_len):
+                buf["value"][t] = values[t].result()
+                buf["next_value"][t] = next_values[t].result()
         self.env_steps += t_len * cfg.num_envs
         self.agent_steps += t_len * m
         return buf
@@ -727,23 +663,23 @@ class BatchedPPO:
 
         def actor_half(idx: torch.Tensor) -> tuple[float, float]:
             # the policy terms of the loss and their gradients (actor parameters)
-            mean = self.actor(_rows(flat["obs"], idx))
-            logp = _gaussian_logp(_rows(flat["act"], idx), mean, self.actor.log_std)
-            a = _rows(adv_f, idx)
+            mean = self.actor(rows(flat["obs"], idx))
+            logp = gaussian_logp(rows(flat["act"], idx), mean, self.actor.log_std)
+            a = rows(adv_f, idx)
             a = (a - a.mean()) / (a.std() + 1e-8)
             pl = ppo_loss(
                 logp,
-                _rows(flat["logp"], idx),
+                rows(flat["logp"], idx),
                 a,
-                _rows(flat["weight"], idx),
+                rows(flat["weight"], idx),
                 cfg.clip_range,
             )
             ent = (self.actor.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
             loss = pl - cfg.ent_coef * ent
             caps = torch.zeros(())
             if cfg.caps_temporal > 0:
-                nxt = self.actor(_rows(flat["next_obs"], idx))
-                cont = (~_rows(flat["done"], idx)).float()[:, None]
+                nxt = self.actor(rows(flat["next_obs"], idx))
+                cont = (~rows(flat["done"], idx)).float()[:, None]
                 caps = (((nxt - mean) ** 2) * cont).sum(-1).mean()
                 loss = loss + cfg.caps_temporal * caps
             loss.backward()
@@ -751,8 +687,8 @@ class BatchedPPO:
 
         def critic_half(idx: torch.Tensor) -> float:
             # the value term and its gradients (critic parameters only)
-            v = self._value_t(_rows(flat["cin"], idx))
-            vl = ((v - _rows(target_f, idx)) ** 2).mean()
+            v = self._value_t(rows(flat["cin"], idx))
+            vl = ((v - rows(target_f, idx)) ** 2).mean()
             (cfg.vf_coef * vl).backward()
             return vl.item()
 

@@ -16,7 +16,7 @@ ran on one thread or two.
 from __future__ import annotations
 
 from collections.abc import Callable
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, TypeVar
 
 __all__ = ["Halves"]
@@ -49,15 +49,27 @@ class Halves:
         when one raised: the first exception raised is re-raised)."""
         if not self.parallel:
             return first(*args), second(*args)
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(1, thread_name_prefix="halves")
-        future = self._pool.submit(second, *args)
+        future = self._helper().submit(second, *args)
         try:
             a = first(*args)
         except BaseException:
             future.exception()  # wait: the helper may still touch shared tensors
             raise
         return a, future.result()
+
+    def submit(self, fn: Callable[..., A], *args: Any) -> Future[A]:
+        """``fn(*args)`` on the helper thread (queued behind earlier calls), or
+        now on the calling thread; read the result with ``.result()``."""
+        if self.parallel:
+            return self._helper().submit(fn, *args)
+        done: Future[A] = Future()
+        done.set_result(fn(*args))
+        return done
+
+    def _helper(self) -> ThreadPoolExecutor:
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(1, thread_name_prefix="halves")
+        return self._pool
 
     def __getstate__(self) -> dict[str, Any]:
         # copies and pickles carry the setting, not the thread
