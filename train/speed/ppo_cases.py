@@ -220,7 +220,9 @@ for _key, _zero, _label in (
     )
 
 #: Batched trainer of the ``ppo_batched*`` cases: copies per call, steps per
-#: rollout, torch threads (the 2 cores of the dev box), the 64x64 actor.
+#: rollout, CPU threads (the 2 cores of the dev box: the update's actor and
+#: critic halves side by side, one torch intra-op thread each), the 64x64 actor;
+#: epochs and minibatches are the trainer's defaults (the shipped update shape).
 BATCHED_PPO_KWARGS: dict[str, Any] = {
     "num_envs": 256,
     "n_steps": 32,
