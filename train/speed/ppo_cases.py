@@ -272,7 +272,8 @@ for _key, _zero, _label in (
     (
         "ppo_batched",
         False,
-        "(P7) batched PPO e2e (learner view, 256 copies, 64x64), agent-steps/s",
+        "(P7) batched PPO e2e (learner view, 256 copies x 32 steps, 64x64, 2 threads), "
+        "agent-steps/s",
     ),
     (
         "ppo_zero_cost_batched",
