@@ -97,6 +97,8 @@ from masenv.simulator.core import BatchedCore
 from masenv.simulator.layout import StateLayout
 from masenv.simulator.leader import reference
 from train.learn.config import LEARNER_PRESET, TEST_SEEDS
+from train.learn.halves import Halves
+from train.learn.ppo_algebra import gae, gaussian_logp, ppo_loss, rows
 
 __all__ = [
     "CRITICS",
@@ -211,7 +213,9 @@ class BatchedPPOConfig:
     max_neighbours : int
         Neighbour slots of the policy input.
     threads : int
-        ``torch.set_num_threads`` during training.
+        CPU threads: from 2 on, the actor's and the critic's halves of every
+        minibatch run side by side (:mod:`train.learn.halves`) with
+        ``threads // 2`` torch intra-op threads each; the result is the same.
     seed, seed_offset : int
         Run seed; copy b is seeded ``seed_offset + seed + b``.
     eval_seeds : tuple of int
@@ -396,71 +400,6 @@ class RunningStats:
         return np.maximum(np.sqrt(self.var + VAR_EPS), MIN_INPUT_SCALE)
 
 
-# ------------------------------------------------------------------ the algebra
-def gae(
-    reward: torch.Tensor,
-    value: torch.Tensor,
-    next_value: torch.Tensor,
-    done: torch.Tensor,
-    terminated: torch.Tensor,
-    gamma: float,
-    lam: float,
-) -> tuple[torch.Tensor, torch.Tensor]:
-    """Generalised advantage estimates and value targets, time axis first.
-
-    Parameters
-    ----------
-    reward, value, next_value : Tensor, shape (T, M)
-        r_t, V(s_t) and V(s_{t+1}) (the true next observation, also at an episode
-        end).
-    done, terminated : Tensor, shape (T, M), bool
-        The episode ended after step t (any reason); it ended by termination
-        (no bootstrap).
-    gamma, lam : float
-        Discount and GAE lambda.
-
-    Returns
-    -------
-    advantage, target : Tensor, shape (T, M)
-        ``A_t`` and ``A_t + V(s_t)``.
-    """
-    keep = 1.0 - terminated.to(reward.dtype)
-    cont = 1.0 - done.to(reward.dtype)
-    delta = reward + gamma * keep * next_value - value
-    adv = torch.zeros_like(reward)
-    last = torch.zeros_like(reward[0])
-    for t in range(reward.shape[0] - 1, -1, -1):
-        last = delta[t] + gamma * lam * cont[t] * last
-        adv[t] = last
-    return adv, adv + value
-
-
-def ppo_loss(
-    logp: torch.Tensor,
-    old_logp: torch.Tensor,
-    advantage: torch.Tensor,
-    weight: torch.Tensor,
-    clip_range: float,
-) -> torch.Tensor:
-    """Clipped surrogate loss ``-mean_w min(rho A, clip(rho, 1 +- eps) A)``.
-
-    ``weight`` (0 or 1 per sample) masks samples out of the mean.
-    """
-    ratio = torch.exp(logp - old_logp)
-    surr = torch.minimum(
-        ratio * advantage,
-        torch.clamp(ratio, 1.0 - clip_range, 1.0 + clip_range) * advantage,
-    )
-    return -(surr * weight).sum() / weight.sum().clamp_min(1.0)
-
-
-def _gaussian_logp(
-    act: torch.Tensor, mean: torch.Tensor, log_std: torch.Tensor
-) -> torch.Tensor:
-    z = (act - mean) / torch.exp(log_std)
-    return (-0.5 * z * z - log_std - 0.5 * math.log(2 * math.pi)).sum(-1)
-
-
 # ------------------------------------------------------------------ the trainer
 def training_scenario(cfg: BatchedPPOConfig) -> Scenario:
     """``cfg.scenario`` with the run's episode length and initial jitter."""
@@ -490,7 +429,9 @@ class BatchedPPO:
         if not isinstance(config, BatchedPPOConfig):
             raise TypeError("BatchedPPO.config: expected BatchedPPOConfig")
         cfg = self.config = config
-        torch.set_num_threads(cfg.threads)
+        # from 2 threads on: the update's halves side by side (train.learn.halves)
+        torch.set_num_threads(max(1, cfg.threads // 2))
+        self._halves = Halves(cfg.threads >= 2)
         self.scenario = scn = training_scenario(cfg)
         real = learner_view(BatchedCore(scn, cfg.num_envs), cfg.options)
         names = cfg.policy_entries or default_entries(cfg.kind, real)
@@ -526,7 +467,10 @@ class BatchedPPO:
         self._critic_scale = torch.ones(self.critic_dim)
         params = [q for q in self.actor.parameters() if q.requires_grad]
         params += list(self.critic.parameters())
-        self.optimizer = torch.optim.Adam(params, lr=cfg.learning_rate, eps=1e-5)
+        # foreach: one fused kernel per moment over all tensors (the same arithmetic)
+        self.optimizer = torch.optim.Adam(
+            params, lr=cfg.learning_rate, eps=1e-5, foreach=True
+        )
         # reward scale: running std of the discounted return of every agent stream
         self.ret_stats = RunningStats(1)
         self._ret = np.zeros((cfg.num_envs, n))
@@ -583,9 +527,10 @@ class BatchedPPO:
         self._started = True
 
     def _value(self, cin: np.ndarray) -> torch.Tensor:
-        x = torch.from_numpy(np.ascontiguousarray(cin, dtype=np.float32))
-        z = torch.clamp((x - self._critic_loc) / self._critic_scale, -10.0, 10.0)
-        return self.critic(z).squeeze(-1)
+        # no_grad here: the helper thread does not inherit the caller's grad mode
+        with torch.no_grad():
+            x = torch.from_numpy(np.ascontiguousarray(cin, dtype=np.float32))
+            return self._value_t(x)
 
     def _refresh_critic_scales(self) -> None:
         if self.config.input_norm == "none":
@@ -623,15 +568,17 @@ class BatchedPPO:
         with torch.no_grad():
             std = torch.exp(self.actor.log_std)
             obs_t = torch.from_numpy(self._pin.reshape(m, p))
-            value = self._value(self._cin.reshape(m, -1))
+            # values are only stored: on the helper thread, if any (train.learn.halves)
+            value = self._halves.submit(self._value, self._cin.reshape(m, -1))
+            values, next_values = [], []
             for t in range(t_len):
                 mean = self.actor(obs_t)
                 act = mean + std * torch.randn(mean.shape, generator=self.gen)
                 buf["obs"][t] = obs_t
                 buf["cin"][t] = torch.from_numpy(self._cin.reshape(m, -1))
                 buf["act"][t] = act
-                buf["logp"][t] = _gaussian_logp(act, mean, self.actor.log_std)
-                buf["value"][t] = value
+                buf["logp"][t] = gaussian_logp(act, mean, self.actor.log_std)
+                values.append(value)
                 if cfg.mask_seconds > 0:
                     early = np.repeat(self._k * env_dt < cfg.mask_seconds, n)
                     buf["weight"][t] = torch.from_numpy(~early).float()
@@ -647,8 +594,8 @@ class BatchedPPO:
                 pin = self.binding.build(raw)
                 cin = self._critic_input(pin)
                 next_obs = torch.from_numpy(pin.reshape(m, p))
-                next_value = self._value(cin.reshape(m, -1))
-                buf["next_value"][t] = next_value
+                next_value = self._halves.submit(self._value, cin.reshape(m, -1))
+                next_values.append(next_value)
                 if caps:
                     buf["next_obs"][t] = next_obs
                 buf["reward"][t] = torch.from_numpy(rew.reshape(m)).float()
@@ -662,10 +609,13 @@ class BatchedPPO:
                     pin = self.binding.build(raw)
                     cin = self._critic_input(pin)
                     next_obs = torch.from_numpy(pin.reshape(m, p))
-                    value = self._value(cin.reshape(m, -1))
+                    value = self._halves.submit(self._value, cin.reshape(m, -1))
                 else:
                     value = next_value
                 self._pin, self._cin, obs_t = pin, cin, next_obs
+            for t in range(t_len):
+                buf["value"][t] = values[t].result()
+                buf["next_value"][t] = next_values[t].result()
         self.env_steps += t_len * cfg.num_envs
         self.agent_steps += t_len * m
         return buf
@@ -709,37 +659,50 @@ class BatchedPPO:
         size = max(1, total // cfg.minibatches)
         log: dict[str, float] = {"policy": 0.0, "value": 0.0, "caps": 0.0}
         count = 0
+        params = [q for g in self.optimizer.param_groups for q in g["params"]]
+
+        def actor_half(idx: torch.Tensor) -> tuple[float, float]:
+            # the policy terms of the loss and their gradients (actor parameters)
+            mean = self.actor(rows(flat["obs"], idx))
+            logp = gaussian_logp(rows(flat["act"], idx), mean, self.actor.log_std)
+            a = rows(adv_f, idx)
+            a = (a - a.mean()) / (a.std() + 1e-8)
+            pl = ppo_loss(
+                logp,
+                rows(flat["logp"], idx),
+                a,
+                rows(flat["weight"], idx),
+                cfg.clip_range,
+            )
+            ent = (self.actor.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
+            loss = pl - cfg.ent_coef * ent
+            caps = torch.zeros(())
+            if cfg.caps_temporal > 0:
+                nxt = self.actor(rows(flat["next_obs"], idx))
+                cont = (~rows(flat["done"], idx)).float()[:, None]
+                caps = (((nxt - mean) ** 2) * cont).sum(-1).mean()
+                loss = loss + cfg.caps_temporal * caps
+            loss.backward()
+            return pl.item(), caps.item()
+
+        def critic_half(idx: torch.Tensor) -> float:
+            # the value term and its gradients (critic parameters only)
+            v = self._value_t(rows(flat["cin"], idx))
+            vl = ((v - rows(target_f, idx)) ** 2).mean()
+            (cfg.vf_coef * vl).backward()
+            return vl.item()
+
         for _ in range(cfg.epochs):
             perm = torch.randperm(total, generator=self.gen)
             for start in range(0, total - size + 1, size):
                 idx = perm[start : start + size]
-                mean = self.actor(flat["obs"][idx])
-                logp = _gaussian_logp(flat["act"][idx], mean, self.actor.log_std)
-                a = adv_f[idx]
-                a = (a - a.mean()) / (a.std() + 1e-8)
-                pl = ppo_loss(
-                    logp, flat["logp"][idx], a, flat["weight"][idx], cfg.clip_range
-                )
-                v = self._value_t(flat["cin"][idx])
-                vl = ((v - target_f[idx]) ** 2).mean()
-                ent = (self.actor.log_std + 0.5 * math.log(2 * math.pi * math.e)).sum()
-                loss = pl + cfg.vf_coef * vl - cfg.ent_coef * ent
-                caps = torch.zeros(())
-                if cfg.caps_temporal > 0:
-                    nxt = self.actor(flat["next_obs"][idx])
-                    cont = (~flat["done"][idx]).float()[:, None]
-                    caps = (((nxt - mean) ** 2) * cont).sum(-1).mean()
-                    loss = loss + cfg.caps_temporal * caps
                 self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
-                torch.nn.utils.clip_grad_norm_(
-                    [q for g in self.optimizer.param_groups for q in g["params"]],
-                    cfg.max_grad_norm,
-                )
+                (pl, caps), vl = self._halves.run(actor_half, critic_half, idx)
+                torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
                 self.optimizer.step()
-                log["policy"] += pl.item()
-                log["value"] += vl.item()
-                log["caps"] += caps.item()
+                log["policy"] += pl
+                log["value"] += vl
+                log["caps"] += caps
                 count += 1
         if cfg.input_norm == "running":
             self.input_stats.update(flat["obs"].numpy())
