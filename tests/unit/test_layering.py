@@ -49,6 +49,7 @@ FRAMEWORKS = {
     "torch",
     "torchrl",
     "tensordict",
+    "benchmarl",
     "ray",
     "stable_baselines3",
     "supersuit",

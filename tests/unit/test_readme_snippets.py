@@ -35,10 +35,17 @@ SHRINK: tuple[tuple[str, str], ...] = (
     ("seeds=tuple(range(100))", "seeds=(0, 1)"),
     ("horizon=40.0", "horizon=1.0"),
     ("while env.agents:", "for _ in range(50):\n    if not env.agents:\n        break"),
+    ('{"max_steps": 500,', '{"max_steps": 20,'),
+    (
+        "max_n_frames=600_000,",
+        "max_n_frames=400, on_policy_collected_frames_per_batch=400, "
+        "on_policy_n_envs_per_worker=20, on_policy_n_minibatch_iters=1, "
+        "on_policy_minibatch_size=100, evaluation=False, hidden=(16,),",
+    ),
 )
 
 #: Optional modules a snippet may need (skipped without them).
-OPTIONAL = ("supersuit", "torchrl", "ray")
+OPTIONAL = ("supersuit", "torchrl", "ray", "benchmarl")
 
 
 def _blocks() -> list[tuple[str, int, str]]:
@@ -81,7 +88,7 @@ def test_readme_section_snippets_run(
         missing = [
             m
             for m in OPTIONAL
-            if re.search(rf"\b(import|from) {m}\b", code)
+            if re.search(rf"\b(import|from) {m}\b|\b{m}_task\b", code)
             and importlib.util.find_spec(m) is None
         ]
         if missing:
@@ -105,7 +112,7 @@ DISTRIBUTIONS = {
     "torchrl": "torchrl",
 }
 #: Extras a user installs; ``dev`` is the developers' set, not a user's.
-USER_EXTRAS = ("rl", "plot", "clients", "ray", "peers")
+USER_EXTRAS = ("rl", "plot", "clients", "ray", "peers", "benchmarl")
 #: Modules of this repository.
 OWN = ("masenv", "controllers", "agents", "train")
 
