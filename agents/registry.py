@@ -63,6 +63,8 @@ SB3_LOADER = "agents.sb3_policy"
 RLLIB_LOADER = "agents.rllib_policy"
 #: Loader module of the batched trainer's torch actors (train.learn.batched_ppo).
 TORCH_LOADER = "agents.torch_policy"
+#: Loader module of BenchMARL's IPPO/MAPPO checkpoints (the benchmarl extra).
+BENCHMARL_LOADER = "agents.benchmarl_policy"
 #: Loader module of the numpy linear policies (ARS).
 LINEAR_LOADER = "agents.linear_policy"
 
@@ -191,6 +193,7 @@ LEARNERS: dict[str, Learner] = {
                 ("sb3", SB3_LOADER),
                 ("rllib", RLLIB_LOADER),
                 ("torch", TORCH_LOADER),
+                ("benchmarl", BENCHMARL_LOADER),
             ),
         ),
         # PPO residual on ATCBAIC/PID: gamma 0.995 (4 s) because the residual acts
@@ -225,7 +228,11 @@ LEARNERS: dict[str, Learner] = {
             kind="mappo",
             command="mappo",
             family="scratch",
-            loaders=(("sb3", SB3_LOADER), ("torch", TORCH_LOADER)),
+            loaders=(
+                ("sb3", SB3_LOADER),
+                ("torch", TORCH_LOADER),
+                ("benchmarl", BENCHMARL_LOADER),
+            ),
             central_critic=True,
         ),
         # Augmented Random Search over a linear per-kind policy (numpy only; its

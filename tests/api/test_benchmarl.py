@@ -3,8 +3,9 @@
 Regression: BenchMARL could not run on the package (no task class; under the old
 torchrl pin its import failed). These tests build the task's envs and specs the way
 BenchMARL's ``Experiment`` does, then train MAPPO and IPPO for a few iterations
-through BenchMARL itself and reload the checkpoint. They skip when BenchMARL (the
-``benchmarl`` extra) is absent.
+through BenchMARL itself, reload the checkpoint, export it as a bundle and bench
+it as a row (also through ``masenv train ... --engine benchmarl``). They skip when
+BenchMARL (the ``benchmarl`` extra) is absent.
 """
 
 from __future__ import annotations
@@ -23,9 +24,13 @@ pytest.importorskip("benchmarl")
 from benchmarl.experiment import Experiment  # noqa: E402
 from torchrl.envs import ExplorationType, TransformedEnv, set_exploration_type  # noqa: E402
 
+from agents import benchmarl_policy as bp  # noqa: E402
+from agents.benchmarl_policy import export_bundle  # noqa: E402
+from agents.policies import load_policy  # noqa: E402
 from masenv import scenarios  # noqa: E402
 from masenv.clients import benchmarl_task as bt  # noqa: E402
 from masenv.clients.torchrl_env import ConsensusTorchRLEnv  # noqa: E402
+from train.bench.tuning_info import bundle_tuning  # noqa: E402
 
 GROUP = "follower"
 N_AGENTS = 5  # the default scenario
@@ -216,3 +221,75 @@ def test_benchmarl_trains_and_reloads(algorithm: str, tmp_path: Path) -> None:
     assert td["next", "done"][0, -1].all()  # one whole episode
     mine = td["next", GROUP, "reward"].sum(1).mean().item()
     assert logged == pytest.approx([mine, mine], rel=1e-5)
+    # the checkpoint as a bundle: the same deterministic actions, then a bench row
+    bundle = export_bundle(ckpt, tmp_path / "bundle")
+    policy = load_policy(bundle)
+    kind = bp.KINDS[algorithm]
+    assert isinstance(policy, bp.BenchmarlPolicy)
+    assert (policy.kind, policy.scenario) == (kind, "default")
+    np.testing.assert_allclose(
+        policy.act(td[GROUP, "observation"][0].numpy()),
+        td[GROUP, "action"][0].numpy(),
+        rtol=1e-5,
+        atol=1e-6,
+    )
+    tuning = bundle_tuning(bundle)
+    assert tuning["budget_agent_steps"] == ITERS * FRAMES * N_AGENTS
+    assert tuning["budget_env_s"] == pytest.approx(ITERS * FRAMES * 0.02)
+    _bench_row(kind, bundle, tmp_path / "bench")
+
+
+def _bench_row(kind: str, bundle: Path, out: Path) -> None:
+    from train.bench import execute, planning, settings
+
+    cfg = settings.BenchConfig(
+        controllers=(kind,),
+        policies={kind: str(bundle)},
+        seeds=(0,),
+        horizon=0.2,
+        figures=False,
+        progress=False,
+        out=str(out),
+    )
+    (task,) = planning.plan(cfg)
+    res = execute.run_task(task)
+    assert res.controller == kind
+    assert np.isfinite(res.metrics["rms"]).all()
+
+
+def test_masenv_train_engine_benchmarl_writes_a_bundle_bench_loads(
+    tmp_path: Path,
+) -> None:
+    from train.cli import main
+
+    out = tmp_path / "run"
+    argv = [
+        "train",
+        "ppo",
+        "--engine",
+        "benchmarl",
+        "--timesteps",
+        str(FRAMES * N_AGENTS),
+    ]
+    argv += ["--out", str(out), "--set", f"task.max_steps={STEPS}"]
+    for key, value in (
+        ("on_policy_collected_frames_per_batch", FRAMES),
+        ("on_policy_n_envs_per_worker", FRAMES // STEPS),
+        ("on_policy_n_minibatch_iters", 1),
+        ("on_policy_minibatch_size", 100),
+        ("evaluation", "false"),
+    ):
+        argv += ["--set", f"{key}={value}"]
+    assert main(argv) == 0
+    meta = json.loads((out / "best" / "policy.json").read_text())
+    assert (meta["engine"], meta["kind"], meta["algorithm"]) == (
+        "benchmarl",
+        "ppo",
+        "ippo",
+    )
+    assert meta["frames"] == FRAMES
+    assert meta["task_config"]["max_steps"] == STEPS
+    assert meta["tuning"]["cpu_s"] > 0
+    policy = load_policy(out / "best")
+    with pytest.raises(ValueError, match="agents"):
+        policy.check(scenarios.get("large-20"))

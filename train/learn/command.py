@@ -24,6 +24,7 @@ TRAINERS: dict[str, str] = {
     "rllib": "train.learn.rllib",
     "linear": "train.learn.ars",
     "torch": "train.learn.batched_command",
+    "benchmarl": "train.learn.benchmarl_command",
 }
 
 
