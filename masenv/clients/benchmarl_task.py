@@ -50,6 +50,7 @@ from masenv import scenarios
 from masenv.clients.infos import check_info_level
 from masenv.clients.torchrl_env import ConsensusTorchRLEnv
 from masenv.simulator import validation as V
+from masenv.simulator.config import apply_overrides
 
 __all__ = [
     "ENV_NAME",
@@ -138,6 +139,8 @@ def check_task_config(name: str, config: Mapping[str, Any] | None) -> dict[str, 
             f"overrides: expected a mapping, got {type(out['overrides']).__name__}"
         )
     out["overrides"] = dict(out["overrides"])
+    # the env applies them again; applying them here names a bad one now
+    apply_overrides(scenarios.get(out["scenario"]), out["overrides"])
     return out
 
 

@@ -74,6 +74,8 @@ def test_the_enum_lists_every_built_in_scenario() -> None:
         ({"reward_scale": 0.0}, ValueError, "reward_scale"),
         ({"reward_scale": float("nan")}, ValueError, "reward_scale"),
         ({"overrides": [("dt", 0.01)]}, TypeError, "overrides"),
+        ({"overrides": {"horizon": -1.0}}, ValueError, "horizon"),
+        ({"overrides": {"no_such_field": 1}}, TypeError, "no_such_field"),
     ],
 )
 def test_bad_task_configs_name_the_key(
