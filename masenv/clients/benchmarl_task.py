@@ -322,6 +322,7 @@ def make_experiment(
     *,
     seed: int = 0,
     hidden: tuple[int, ...] = (256, 256),
+    algorithm_fields: Mapping[str, Any] | None = None,
     **fields: Any,
 ) -> Experiment:
     """A BenchMARL experiment of ``algorithm`` on a consensus task.
@@ -337,6 +338,10 @@ def make_experiment(
         The experiment's seed (torch, and the envs through :meth:`set_seed`).
     hidden : tuple of int, default (256, 256)
         Hidden layer widths of the policy and critic MLPs.
+    algorithm_fields : mapping, optional
+        Fields of the algorithm's BenchMARL config that replace its YAML
+        defaults, e.g. ``{"scale_mapping": "biased_softplus_0.2"}`` (the initial
+        exploration std of MAPPO/IPPO; README, "Scales that learn").
     **fields
         :func:`experiment_config` fields; a ``save_folder`` that does not exist
         is made.
@@ -349,8 +354,8 @@ def make_experiment(
     Raises
     ------
     ValueError
-        Naming ``algorithm``, ``hidden`` or an experiment field that is not known
-        or not valid, before anything is built.
+        Naming ``algorithm``, ``hidden``, or an algorithm or experiment field
+        that is not known or not valid, before anything is built.
     """
     continuous = ("mappo", "ippo", "masac", "isac", "maddpg", "iddpg")
     if algorithm not in continuous:
@@ -362,6 +367,13 @@ def make_experiment(
         raise TypeError(f"hidden: expected a non-empty tuple of ints, got {hidden!r}")
     widths = [V.check_int(h, f"hidden[{k}]", lo=1) for k, h in enumerate(hidden)]
     config = experiment_config(**fields)
+    algo = algorithm_config_registry[algorithm].get_from_yaml()
+    extra = dict(algorithm_fields or {})
+    unknown = sorted(k for k in extra if not hasattr(algo, k))
+    if unknown:
+        raise ValueError(f"algorithm_fields: unknown field(s) {unknown} of {algorithm}")
+    for key, value in extra.items():
+        setattr(algo, key, value)
     if task is None:
         task = ConsensusTaskClass("DEFAULT", {})  # ConsensusTask.DEFAULT.get_task()
     if not isinstance(task, ConsensusTaskClass):
@@ -374,7 +386,7 @@ def make_experiment(
         Path(config.save_folder).mkdir(parents=True, exist_ok=True)
     return Experiment(
         task=task,
-        algorithm_config=algorithm_config_registry[algorithm].get_from_yaml(),
+        algorithm_config=algo,
         model_config=model,
         critic_model_config=copy.deepcopy(model),
         seed=seed,

@@ -96,6 +96,8 @@ def test_bad_experiment_arguments_fail_before_building() -> None:
         bt.make_experiment("ippo", hidden=(0,))
     with pytest.raises(TypeError, match="task"):
         bt.make_experiment("ippo", task=bt.ConsensusTask.DEFAULT)
+    with pytest.raises(ValueError, match="scale_mapingg"):
+        bt.make_experiment("ippo", algorithm_fields={"scale_mapingg": "x"})
 
 
 def test_the_task_refuses_discrete_actions() -> None:
@@ -280,6 +282,7 @@ def test_masenv_train_engine_benchmarl_writes_a_bundle_bench_loads(
         ("on_policy_n_minibatch_iters", 1),
         ("on_policy_minibatch_size", 100),
         ("evaluation", "false"),
+        ("algorithm.scale_mapping", "biased_softplus_0.2"),
     ):
         argv += ["--set", f"{key}={value}"]
     assert main(argv) == 0
@@ -292,6 +295,9 @@ def test_masenv_train_engine_benchmarl_writes_a_bundle_bench_loads(
     assert meta["frames"] == FRAMES
     assert meta["task_config"]["max_steps"] == STEPS
     assert meta["tuning"]["cpu_s"] > 0
+    with open(out / "best" / bp.CONFIG_FILE, "rb") as f:
+        _task_pickled, _config, algorithm_config = (pickle.load(f) for _ in range(3))
+    assert algorithm_config.scale_mapping == "biased_softplus_0.2"
     policy = load_policy(out / "best")
     with pytest.raises(ValueError, match="agents"):
         policy.check(scenarios.get("large-20"))

@@ -11,7 +11,8 @@ Flags: ``--scenario``, ``--horizon`` (episode length, s), ``--timesteps``
 (agent-steps; BenchMARL counts env steps, so its ``max_n_frames`` is
 ``timesteps // N``), ``--n-envs`` (BenchMARL's
 ``on_policy_n_envs_per_worker``), ``--seed``, ``--out``; ``--set KEY=VALUE`` sets
-a task key (``task.max_steps=...``, ``task.reward_scale=...``; see the task module)
+a task key (``task.max_steps=...``, ``task.reward_scale=...``; see the task module),
+a field of the algorithm's config (``algorithm.scale_mapping=biased_softplus_0.2``)
 or any BenchMARL ``ExperimentConfig`` field (``lr=...``,
 ``on_policy_collected_frames_per_batch=...``).
 """
@@ -24,24 +25,28 @@ __all__ = ["ALGORITHMS", "cli"]
 
 #: ``masenv train`` kind -> BenchMARL algorithm.
 ALGORITHMS = {"ppo": "ippo", "mappo": "mappo"}
-#: ``--set`` prefix of the task keys.
+#: ``--set`` prefixes of the task keys and of the algorithm's config fields.
 TASK_PREFIX = "task."
+ALGORITHM_PREFIX = "algorithm."
 
 
-def _settings(items: list[str]) -> tuple[dict[str, Any], dict[str, Any]]:
-    """``--set`` items split into task keys and experiment fields."""
+def _settings(items: list[str]) -> tuple[dict[str, Any], ...]:
+    """``--set`` items split into task keys, algorithm and experiment fields."""
     from train.common.overrides import parse_value, split_assignment
 
     task: dict[str, Any] = {}
+    algorithm: dict[str, Any] = {}
     fields: dict[str, Any] = {}
     for item in items:
         key, text = split_assignment(item)
         value = parse_value(text, key)
         if key.startswith(TASK_PREFIX):
             task[key[len(TASK_PREFIX) :]] = value
+        elif key.startswith(ALGORITHM_PREFIX):
+            algorithm[key[len(ALGORITHM_PREFIX) :]] = value
         else:
             fields[key] = value
-    return task, fields
+    return task, algorithm, fields
 
 
 def cli(args: Any) -> int:
@@ -61,7 +66,7 @@ def cli(args: Any) -> int:
         )
     scenario = args.scenario or "default"
     out = Path(check_target(args.out or f"runs/{scenario}-{args.kind}-benchmarl"))
-    task_config, fields = _settings(list(args.set))
+    task_config, algorithm_fields, fields = _settings(list(args.set))
     task_config.setdefault("scenario", scenario)
     if getattr(args, "horizon", None) is not None:
         task_config["overrides"] = {
@@ -78,7 +83,12 @@ def cli(args: Any) -> int:
     seed = 0 if args.seed is None else args.seed
     runs = out / "benchmarl"
     experiment = make_experiment(
-        ALGORITHMS[args.kind], task, seed=seed, save_folder=str(runs), **fields
+        ALGORITHMS[args.kind],
+        task,
+        seed=seed,
+        algorithm_fields=algorithm_fields,
+        save_folder=str(runs),
+        **fields,
     )
     cpu = time.process_time()
     experiment.run()
