@@ -283,6 +283,7 @@ def test_masenv_train_engine_benchmarl_writes_a_bundle_bench_loads(
         ("on_policy_minibatch_size", 100),
         ("evaluation", "false"),
         ("algorithm.scale_mapping", "biased_softplus_0.2"),
+        ("hidden", "(16,)"),
     ):
         argv += ["--set", f"{key}={value}"]
     assert main(argv) == 0
@@ -295,9 +296,13 @@ def test_masenv_train_engine_benchmarl_writes_a_bundle_bench_loads(
     assert meta["frames"] == FRAMES
     assert meta["task_config"]["max_steps"] == STEPS
     assert meta["tuning"]["cpu_s"] > 0
-    with open(out / "best" / bp.CONFIG_FILE, "rb") as f:
-        _task_pickled, _config, algorithm_config = (pickle.load(f) for _ in range(3))
+    with open(out / "best" / bp.CONFIG_FILE, "rb") as f:  # BenchMARL's layout
+        _, task_config, algorithm_config, model_config = (
+            pickle.load(f) for _ in range(4)
+        )
+    assert task_config["max_steps"] == STEPS
     assert algorithm_config.scale_mapping == "biased_softplus_0.2"
+    assert list(model_config.num_cells) == [16]
     policy = load_policy(out / "best")
     with pytest.raises(ValueError, match="agents"):
         policy.check(scenarios.get("large-20"))

@@ -12,8 +12,9 @@ Flags: ``--scenario``, ``--horizon`` (episode length, s), ``--timesteps``
 ``timesteps // N``), ``--n-envs`` (BenchMARL's
 ``on_policy_n_envs_per_worker``), ``--seed``, ``--out``; ``--set KEY=VALUE`` sets
 a task key (``task.max_steps=...``, ``task.reward_scale=...``; see the task module),
-a field of the algorithm's config (``algorithm.scale_mapping=biased_softplus_0.2``)
-or any BenchMARL ``ExperimentConfig`` field (``lr=...``,
+a field of the algorithm's config (``algorithm.scale_mapping=biased_softplus_0.2``),
+``hidden=(64,64)`` (MLP widths, default 256x256), ``threads=N`` (torch threads,
+default 1) or any BenchMARL ``ExperimentConfig`` field (``lr=...``,
 ``on_policy_collected_frames_per_batch=...``).
 """
 
@@ -25,6 +26,10 @@ __all__ = ["ALGORITHMS", "cli"]
 
 #: ``masenv train`` kind -> BenchMARL algorithm.
 ALGORITHMS = {"ppo": "ippo", "mappo": "mappo"}
+#: ``--set`` keys of this command itself, with their defaults: the MLP widths of
+#: the policy and critic, and torch's threads (one: more oversubscribe a shared
+#: machine, and the env steps on one core anyway).
+OWN_DEFAULTS: dict[str, Any] = {"hidden": (256, 256), "threads": 1}
 #: ``--set`` prefixes of the task keys and of the algorithm's config fields.
 TASK_PREFIX = "task."
 ALGORITHM_PREFIX = "algorithm."
@@ -54,6 +59,8 @@ def cli(args: Any) -> int:
     import time
     from pathlib import Path
 
+    import torch
+
     from agents.benchmarl_policy import export_bundle
     from masenv import scenarios
     from masenv.clients.benchmarl_task import ConsensusTaskClass, make_experiment
@@ -67,6 +74,10 @@ def cli(args: Any) -> int:
     scenario = args.scenario or "default"
     out = Path(check_target(args.out or f"runs/{scenario}-{args.kind}-benchmarl"))
     task_config, algorithm_fields, fields = _settings(list(args.set))
+    own = {k: fields.pop(k, v) for k, v in OWN_DEFAULTS.items()}
+    hidden = own["hidden"]
+    hidden = tuple(hidden) if isinstance(hidden, (list, tuple)) else (hidden,)
+    torch.set_num_threads(V.check_int(own["threads"], "threads", lo=1))
     task_config.setdefault("scenario", scenario)
     if getattr(args, "horizon", None) is not None:
         task_config["overrides"] = {
@@ -86,6 +97,7 @@ def cli(args: Any) -> int:
         ALGORITHMS[args.kind],
         task,
         seed=seed,
+        hidden=hidden,
         algorithm_fields=algorithm_fields,
         save_folder=str(runs),
         **fields,
