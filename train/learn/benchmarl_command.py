@@ -77,14 +77,16 @@ def cli(args: Any) -> int:
     own = {k: fields.pop(k, v) for k, v in OWN_DEFAULTS.items()}
     hidden = own["hidden"]
     hidden = tuple(hidden) if isinstance(hidden, (list, tuple)) else (hidden,)
-    torch.set_num_threads(V.check_int(own["threads"], "threads", lo=1))
+    threads = V.check_int(own["threads"], "threads", lo=1)
     task_config.setdefault("scenario", scenario)
     if getattr(args, "horizon", None) is not None:
         task_config["overrides"] = {
             **task_config.get("overrides", {}),
             "horizon": args.horizon,
         }
-    task = ConsensusTaskClass("DEFAULT", task_config)
+    # the task's name labels BenchMARL's run folder and logs: the scenario's
+    name = str(task_config["scenario"]).upper().replace("-", "_")
+    task = ConsensusTaskClass(name, task_config)
     n_agents = len(scenarios.get(task.config["scenario"]).agents)
     if args.timesteps is not None:
         steps = V.check_int(args.timesteps, "--timesteps", lo=n_agents)
@@ -102,6 +104,7 @@ def cli(args: Any) -> int:
         save_folder=str(runs),
         **fields,
     )
+    torch.set_num_threads(threads)
     cpu = time.process_time()
     experiment.run()
     ckpts = (experiment.folder_name / "checkpoints").glob("checkpoint_*.pt")
