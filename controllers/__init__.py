@@ -21,6 +21,10 @@ name                          controller (docs/model.md section)
 ``atcbaic-tuned``             ATCBAIC whose design constants the bench takes
                               from a tuning run (``masenv tune atcbaic``);
                               specification constants when built bare
+``atcbaic-ars-inverse``       ATCBAIC whose fixed backlash inverse (per agent
+                              slope and crossings) the bench takes from an
+                              identification run (``masenv tune inverse``);
+                              the designer's inverse when built bare
 ``pid-ff``                    consensus PID plus feed-forward of the received
                               consensus velocity and its rate
                               (:mod:`controllers.pid_ff`)
@@ -53,6 +57,7 @@ _REGISTRY: dict[str, tuple[_Factory, Any]] = {
     "atcbaic-adaptive-inverse": (Atcbaic, AtcbaicParams(adaptive_inverse=True)),
     "atcbaic-tuned": (Atcbaic, AtcbaicParams()),
     "pid-ff": (PidFf, PidFfParams()),
+    "atcbaic-ars-inverse": (Atcbaic, AtcbaicParams()),
 }
 
 

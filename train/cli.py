@@ -412,10 +412,13 @@ def _add_tune(sub: SubParsers) -> None:
 
     p = sub.add_parser(
         "tune",
-        help="tune a scripted row's design constants with ARS (atcbaic, pid-ff)",
+        help="tune a scripted row's design constants with ARS (atcbaic, pid-ff, "
+        "inverse)",
         description="Tune the design constants of ATCBAIC (row atcbaic-tuned) or of "
         "the consensus PID with feed-forward (row pid-ff) in log space around "
-        "their defaults, with the ARS update and episode cost of masenv train ars, "
+        "their defaults, or identify ATCBAIC's per-agent backlash inverse (slope, "
+        "right and left crossing; row atcbaic-ars-inverse) around the designer's, "
+        "with the ARS update and episode cost of masenv train ars, "
         "within a budget of simulated env-seconds (training seeds 1000+, "
         "selection on seeds 100-104). Writes tuned.json (the values and the "
         "tuning record the bench loads), history.json and checkpoints/.",

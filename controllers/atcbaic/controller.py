@@ -274,6 +274,11 @@ class Atcbaic(PackedController):
             raise ValueError(
                 "AtcbaicParams.consensus_signal: 'estimate' needs ctx.message_dim >= 1"
             )
+        if prm.inverse_slope and len(prm.inverse_slope) != ctx.num_agents:
+            raise ValueError(
+                f"AtcbaicParams.inverse_slope: one entry per agent "
+                f"({ctx.num_agents}), got {len(prm.inverse_slope)}"
+            )
         if prm.neighbour == "broadcast" and ctx.message_dim < 2:
             raise ValueError(
                 "AtcbaicParams.neighbour: 'broadcast' needs ctx.message_dim >= 2 "
@@ -374,7 +379,7 @@ class Atcbaic(PackedController):
             row[pl.slice("grid_y")] = prm.grid_y
             row[pl.slice("grid_v")] = prm.grid_v
             row[pl.slice("inverse")] = inverse_params(
-                nom.actuator,
+                prm.inverse_actuator(j, nom.actuator),
                 enabled=prm.backlash_compensation,
                 eps_inv=prm.eps_inv,
                 eps_p_factor=prm.pi_eps_factor,

@@ -17,6 +17,7 @@ from controllers.adaptive_inverse import (
 )
 from controllers.base import check_nonneg, check_positive, float_tuple
 from controllers.inverse import SHARED_EPS_INV
+from masenv.simulator.config import ActuatorConfig
 
 __all__ = [
     "CONSENSUS_SIGNALS",
@@ -133,6 +134,13 @@ class AtcbaicParams:
     inv_slope_bounds, inv_gap_bounds : tuple of float
         Its projection box, as factors of the identified slope and gaps (what the
         designer knows about how wrong the identification can be).
+    inverse_slope, inverse_gap_right, inverse_gap_left : tuple of float
+        Per agent (in agent order) the backlash the fixed inverse is built from,
+        instead of the designer's identified actuator: slope > 0, right crossing
+        >= 0, left crossing <= 0 (command units). ``()`` (default) keeps the
+        designer's; otherwise all three hold one entry per agent (checked when
+        the controller is built). Row ``atcbaic-ars-inverse`` sets them from an
+        identification run (``masenv tune inverse``).
     observer_init : {"zero", "measured"}
         ``measured`` (default): :math:`\\hat x_1(0) = y(0)`, the rest 0 -- the
         only measured state starts at its measurement. ``zero``:
@@ -180,6 +188,9 @@ class AtcbaicParams:
     inv_leak: float = DEFAULT_DESIGN.leak
     inv_slope_bounds: tuple[float, float] = DEFAULT_DESIGN.slope_bounds
     inv_gap_bounds: tuple[float, float] = DEFAULT_DESIGN.gap_bounds
+    inverse_slope: tuple[float, ...] = ()
+    inverse_gap_right: tuple[float, ...] = ()
+    inverse_gap_left: tuple[float, ...] = ()
     observer_init: str = "measured"
     consensus_signal: str = "auto"
 
@@ -243,6 +254,46 @@ class AtcbaicParams:
         for name in ("inv_slope_bounds", "inv_gap_bounds"):
             vals = check_bounds(o, name, getattr(self, name), name == "inv_gap_bounds")
             object.__setattr__(self, name, vals)
+        self._check_inverse_override()
+
+    def _check_inverse_override(self) -> None:
+        """Validate (and normalise to float tuples) the per-agent inverse backlash."""
+        o = "AtcbaicParams"
+        names = ("inverse_slope", "inverse_gap_right", "inverse_gap_left")
+        vals = {n: float_tuple(o, n, getattr(self, n)) for n in names}
+        if len({len(v) for v in vals.values()}) != 1:
+            raise ValueError(
+                f"{o}.inverse_gap_right: inverse_slope, inverse_gap_right and "
+                "inverse_gap_left need one entry per agent each (or all empty), got "
+                + "/".join(str(len(v)) for v in vals.values())
+            )
+        rules = (  # field, allowed range of its entries
+            ("inverse_slope", "> 0", lambda v: v > 0),
+            ("inverse_gap_right", ">= 0", lambda v: v >= 0),
+            ("inverse_gap_left", "<= 0", lambda v: v <= 0),
+        )
+        for n, need, fits in rules:
+            vs = vals[n]
+            if not all(math.isfinite(v) and fits(v) for v in vs):
+                raise ValueError(f"{o}.{n}: finite values {need}, got {vs!r}")
+            object.__setattr__(self, n, vs)
+
+    def inverse_actuator(self, agent: int, nominal: ActuatorConfig) -> ActuatorConfig:
+        """Actuator agent ``agent``'s fixed inverse is built from.
+
+        The designer's ``nominal`` actuator unless the ``inverse_*`` fields are
+        set, then a plain backlash with their entries (initial output kept from a
+        nominal backlash, else 0).
+        """
+        if not self.inverse_slope:
+            return nominal
+        return ActuatorConfig(
+            kind="backlash",
+            slope=self.inverse_slope[agent],
+            gap_right=self.inverse_gap_right[agent],
+            gap_left=self.inverse_gap_left[agent],
+            w0=nominal.w0 if nominal.kind == "backlash" else 0.0,
+        )
 
     def adaptive_inverse_design(self) -> AdaptiveInverseDesign:
         """The adaptive inverse's constants (used when ``adaptive_inverse``)."""

@@ -115,6 +115,7 @@ def test_registry() -> None:
         "atcbaic-adaptive-inverse",
         "atcbaic-tuned",
         "pid-ff",
+        "atcbaic-ars-inverse",
     ]
     ctx = ControlContext.from_scenario(design_rate("default"))
     with pytest.raises(ValueError, match="unknown controller"):

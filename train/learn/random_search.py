@@ -15,6 +15,12 @@ the top b ranked by :math:`\max(r^+_i, r^-_i)` (stable order), :math:`\sigma_R`
 the standard deviation of those 2b rewards; no step when :math:`\sigma_R = 0`.
 The cost function sees all 2D perturbed vectors at once, so the caller may run
 them as one batch of the core or one batch each.
+
+:func:`blockwise_ars_step` is the same update made block by block: the
+entries of :math:`\theta` are split into K blocks, one draw of directions
+perturbs all of them, the cost returns one value per block (e.g. per agent of the
+episodes), and block k is updated with its own rewards and ranking and its part
+of the directions, as if it were its own ARS run sharing the episodes.
 """
 
 from __future__ import annotations
@@ -26,7 +32,13 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["SearchStep", "ars_step", "check_config_int", "check_config_real"]
+__all__ = [
+    "SearchStep",
+    "ars_step",
+    "blockwise_ars_step",
+    "check_config_int",
+    "check_config_real",
+]
 
 #: Signs of the two perturbations of a direction: theta + nu delta, theta - nu delta.
 _SIGNS = np.array([1.0, -1.0])
@@ -74,13 +86,51 @@ def ars_step(
     delta = rng.standard_normal((directions, dim))
     pert = theta + noise * _SIGNS[None, :, None] * delta[:, None, :]  # (D, 2, d)
     r = -np.asarray(cost(pert), dtype=np.float64).reshape(directions, 2)
+    theta, order = _update(theta, delta, r, top, step)
+    return SearchStep(theta=theta, rewards=r, used=order)
+
+
+def _update(
+    theta: np.ndarray, delta: np.ndarray, r: np.ndarray, top: int, step: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """The ARS update of ``theta`` from directions ``delta`` (D, d) and rewards
+    ``r`` (D, 2); returns the new ``theta`` and the indices of the top b."""
     order = np.argsort(-r.max(axis=1), kind="stable")[:top]
     used = r[order]
     sigma = float(used.std())
     if sigma > 0:
         grad = ((used[:, 0] - used[:, 1])[:, None] * delta[order]).sum(axis=0)
         theta = theta + step / (top * sigma) * grad
-    return SearchStep(theta=theta, rewards=r, used=order)
+    return theta, order
+
+
+def blockwise_ars_step(
+    theta: np.ndarray,
+    rng: np.random.Generator,
+    cost: Callable[[np.ndarray], np.ndarray],
+    directions: int,
+    top: int,
+    noise: float,
+    step: float,
+    blocks: np.ndarray,
+) -> SearchStep:
+    """One ARS update of ``theta`` (d,) made block by block.
+
+    Parameters as :func:`ars_step`, except: ``cost(params)`` returns the cost of
+    every block, shape (D, 2, K), and ``blocks`` (d,) holds the block 0..K-1 of
+    every entry. ``rewards`` of the result is their mean over blocks (D, 2),
+    ``used`` the top b of the last block.
+    """
+    dim = theta.shape[0]
+    delta = rng.standard_normal((directions, dim))
+    pert = theta + noise * _SIGNS[None, :, None] * delta[:, None, :]  # (D, 2, d)
+    r = -np.asarray(cost(pert), dtype=np.float64).reshape(directions, 2, -1)
+    new = np.array(theta, dtype=np.float64)
+    order = np.arange(0)
+    for k in range(r.shape[2]):
+        mask = blocks == k
+        new[mask], order = _update(theta[mask], delta[:, mask], r[:, :, k], top, step)
+    return SearchStep(theta=new, rewards=r.mean(axis=2), used=order)
 
 
 def check_config_int(

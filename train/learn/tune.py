@@ -47,13 +47,21 @@ from train.learn.ars import (
     episode_cost,
     kind_weights,
 )
-from train.learn.random_search import ars_step, check_config_int, check_config_real
+from train.learn.random_search import (
+    ars_step,
+    blockwise_ars_step,
+    check_config_int,
+    check_config_real,
+)
+from train.learn.tune_inverse import InverseSpace
 from train.learn.tune_space import ROWS, TunedSpace, space_for
 
 __all__ = ["TUNED_FILE", "TuneConfig", "TuneResult", "cli", "tune"]
 
 #: File of a tuning run (and of a shipped tuned row) holding the tuned values.
 TUNED_FILE = "tuned.json"
+#: Target whose search space is the per-agent backlash inverse.
+INVERSE_TARGET = "inverse"
 #: Most env-seconds of one tuning run.
 MAX_BUDGET = 1e7
 
@@ -72,8 +80,10 @@ class TuneConfig:
 
     Parameters
     ----------
-    target : {"atcbaic", "pid-ff"}
-        Row family tuned (rows ``atcbaic-tuned`` and ``pid-ff``).
+    target : {"atcbaic", "pid-ff", "inverse"}
+        Row family tuned (rows ``atcbaic-tuned``, ``pid-ff`` and
+        ``atcbaic-ars-inverse``: ATCBAIC's per-agent backlash inverse,
+        :mod:`train.learn.tune_inverse`).
     scenario : str
         Registered training scenario.
     seed : int
@@ -99,6 +109,13 @@ class TuneConfig:
         Selection seeds.
     eval_every : int
         Validation (and checkpoint) period in iterations.
+    decay : float
+        Per-iteration factor of the exploration std and the step size (1: fixed;
+        iteration k uses ``noise * decay**k`` and ``step * decay**k``), in (0, 1].
+    per_agent : bool
+        ``inverse`` only: update each agent's parameters with that agent's own
+        cost in the same episodes (:func:`train.learn.random_search.blockwise_ars_step`)
+        instead of the team cost.
     """
 
     target: str = "atcbaic"
@@ -117,6 +134,8 @@ class TuneConfig:
     train_seed: int = 1000
     val_seeds: tuple[int, ...] = (100, 101, 102, 103, 104)
     eval_every: int = 5
+    decay: float = 1.0
+    per_agent: bool = False
 
     def __post_init__(self) -> None:
         if self.target not in ROWS:
@@ -139,6 +158,14 @@ class TuneConfig:
         _check_real("horizon", self.horizon, 0.0, 1e4)
         _check_real("tv_weight", self.tv_weight, -1e-300, 1e3)
         _check_real("tv_scale", self.tv_scale, 0.0, 1e6)
+        _check_real("decay", self.decay, 0.0, 1.0)
+        if not isinstance(self.per_agent, bool):
+            raise ValueError(f"TuneConfig.per_agent: a bool, got {self.per_agent!r}")
+        if self.per_agent and self.target != INVERSE_TARGET:
+            raise ValueError(
+                f"TuneConfig.per_agent: only for target {INVERSE_TARGET!r} (the "
+                f"constants of {self.target!r} are shared by all agents)"
+            )
         object.__setattr__(
             self,
             "tv_weight_by_kind",
@@ -207,7 +234,11 @@ class ScriptedRunner:
         )
         self.scenario: Scenario = base.replace(sim=sim)
         self.ctx = controllers.ControlContext.from_scenario(self.scenario)
-        self.space: TunedSpace = space_for(cfg.target, self.ctx.orders)
+        self.space: TunedSpace | InverseSpace
+        if cfg.target == INVERSE_TARGET:
+            self.space = InverseSpace.from_nominal(self.ctx.nominal)
+        else:
+            self.space = space_for(cfg.target, self.ctx.orders)
         self.steps = sim.max_steps
         times = sim.env_dt * np.arange(1, self.steps + 1)
         self.y_ref = reference(self.scenario.leader, times)[0]
@@ -257,6 +288,22 @@ class ScriptedRunner:
         cost = episode_cost(rms, tv, div, self.tv_weights, self.cfg.tv_scale)
         return EpisodeBatch(cost=cost, rms=rms, tv=tv, diverged=div)
 
+    def agent_costs(self, res: EpisodeBatch) -> np.ndarray:
+        """Each agent's cost term of ``res``, averaged over its episodes (N,)."""
+        n, s = res.rms.shape[1], self.cfg.tv_scale
+        return np.array(
+            [
+                episode_cost(
+                    res.rms[:, j : j + 1],
+                    res.tv[:, j : j + 1],
+                    res.diverged,
+                    self.tv_weights[j : j + 1],
+                    s,
+                ).mean()
+                for j in range(n)
+            ]
+        )
+
 
 @dataclass(slots=True)
 class TuneResult:
@@ -291,6 +338,7 @@ def tune(
     env_s = 0.0
     m = cfg.seeds_per_direction
     bar = _bar(cfg.iterations, progress)
+    blocks = np.repeat(np.arange(run.scenario.size), 3)  # inverse: 3 entries per agent
 
     def validate(it: int) -> None:
         nonlocal best, env_s
@@ -322,13 +370,21 @@ def tune(
         def batch_cost(pert: np.ndarray, seeds: list[int] = seeds) -> np.ndarray:
             nonlocal env_s
             flat = pert.reshape(-1, space.dim)
-            costs = np.array([run.run(z, seeds).cost.mean() for z in flat])
+            if cfg.per_agent:
+                costs = np.array([run.agent_costs(run.run(z, seeds)) for z in flat])
+            else:
+                costs = np.array([run.run(z, seeds).cost.mean() for z in flat])
             env_s += len(flat) * len(seeds) * cfg.horizon
-            return costs.reshape(pert.shape[:2])
+            return costs.reshape(*pert.shape[:2], *costs.shape[1:])
 
-        upd = ars_step(
-            theta, rng, batch_cost, cfg.directions, cfg.top, cfg.noise, cfg.step
-        )
+        scale = cfg.decay**it
+        noise, step = cfg.noise * scale, cfg.step * scale
+        if cfg.per_agent:
+            upd = blockwise_ars_step(
+                theta, rng, batch_cost, cfg.directions, cfg.top, noise, step, blocks
+            )
+        else:
+            upd = ars_step(theta, rng, batch_cost, cfg.directions, cfg.top, noise, step)
         theta = space.clip(upd.theta)
         bar(f"iter {it + 1}: train cost {float(-upd.rewards.mean()):.3f}")
     validate(cfg.iterations)
@@ -356,10 +412,16 @@ def tuning_record(cfg: TuneConfig, res: TuneResult) -> dict[str, Any]:
     """The ``tuning`` metadata of a tuned row (the key every bench row carries)."""
     dt = scenarios.resolve(cfg.scenario).sim.dt  # the scripted rows' control period
     n = scenarios.resolve(cfg.scenario).size
+    what = (
+        f"{len(res.table)} inverse parameters identified per agent (slope, right "
+        "and left crossing; constants)"
+        if cfg.target == INVERSE_TARGET
+        else f"{len(res.table)} log-space constants"
+    )
     return {
         "method": (
-            f"ARS (train.learn.random_search) on {len(res.table)} log-space "
-            f"constants: {cfg.directions} directions, top {cfg.top}, noise "
+            f"ARS (train.learn.random_search) on {what}: "
+            f"{cfg.directions} directions, top {cfg.top}, noise "
             f"{cfg.noise:g}, step {cfg.step:g}, {cfg.iterations} iterations"
         ),
         "budget_env_s": float(res.env_s),

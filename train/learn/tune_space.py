@@ -23,7 +23,11 @@ import controllers
 __all__ = ["ROWS", "SPACES", "TunedSpace", "space_for"]
 
 #: Tuned row of each tuning target (the controllers registry name it runs as).
-ROWS: dict[str, str] = {"atcbaic": "atcbaic-tuned", "pid-ff": "pid-ff"}
+ROWS: dict[str, str] = {
+    "atcbaic": "atcbaic-tuned",
+    "pid-ff": "pid-ff",
+    "inverse": "atcbaic-ars-inverse",  # per-agent inverse: train.learn.tune_inverse
+}
 
 _WIDE = math.log(10.0)  # a decade either way: rates, leakages, PID gains
 _GAIN = math.log(4.0)  # backstepping gain
@@ -145,25 +149,42 @@ def space_for(target: str, orders: Sequence[int]) -> TunedSpace:
 def options_from_table(controller: str, table: Mapping[str, float]) -> dict[str, Any]:
     """Controller options from a ``{name: value}`` table (:meth:`TunedSpace.table`).
 
+    ``field[i]`` is entry i (from 1) of a per-order tuple field, or of a per-agent
+    field whose default is ``()`` (then the table must hold entries 1..N).
+
     Raises
     ------
     ValueError
-        For a name that is not a field (or ``field[order]``) of the controller.
+        For a name that is not a field (or ``field[order]``) of the controller,
+        or a per-agent field whose entries are not numbered 1..N.
     """
     base = controllers.defaults(controller)
     fields = {f.name for f in dataclasses.fields(base)}
     out: dict[str, Any] = {}
+    per_agent: dict[str, dict[int, float]] = {}
     for name, value in table.items():
         fld, _, rest = str(name).partition("[")
         if fld not in fields:
             raise ValueError(f"{controller}: no tunable field {name!r}")
-        if rest:
-            cur = list(out.get(fld, getattr(base, fld)))
-            order = int(rest.rstrip("]"))
-            if not 1 <= order <= len(cur):
-                raise ValueError(f"{controller}: no order {order} in {name!r}")
-            cur[order - 1] = float(value)
-            out[fld] = tuple(cur)
-        else:
+        if not rest:
             out[fld] = float(value)
+            continue
+        try:
+            index = int(rest.rstrip("]"))
+        except ValueError:
+            raise ValueError(f"{controller}: no entry {name!r}") from None
+        if getattr(base, fld) == ():
+            per_agent.setdefault(fld, {})[index] = float(value)
+            continue
+        cur = list(out.get(fld, getattr(base, fld)))
+        if not 1 <= index <= len(cur):
+            raise ValueError(f"{controller}: no order {index} in {name!r}")
+        cur[index - 1] = float(value)
+        out[fld] = tuple(cur)
+    for fld, entries in per_agent.items():
+        if sorted(entries) != list(range(1, len(entries) + 1)):
+            raise ValueError(
+                f"{controller}: {fld} entries numbered {sorted(entries)}, need 1..N"
+            )
+        out[fld] = tuple(entries[i] for i in sorted(entries))
     return out
