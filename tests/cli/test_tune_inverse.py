@@ -160,6 +160,10 @@ def test_space_starts_at_the_designers_inverse_and_stays_in_bounds() -> None:
     np.testing.assert_allclose(small[0], space.slope * np.exp(-SLOPE_BOUND))
     assert (small[1] == 0).all()  # the signs hold
     assert (small[2] == 0).all()
+    # the lower bound of a crossing entry is where it reaches 0: no flat stretch
+    low = space.clip(np.full(space.dim, -1e3)).reshape(-1, 3)
+    np.testing.assert_allclose(low[:, 1], -space.gap_right / GAP_UNIT)
+    np.testing.assert_allclose(low[:, 2], space.gap_left / GAP_UNIT)
     table = space.table(z.ravel())
     assert options_from_table(ROW, table) == opts
     controllers.make(ROW, ControlContext.from_scenario(scn), **opts)

@@ -15,7 +15,9 @@ those parameters around the designer's identification :math:`(\hat m_j,
 
 with :math:`g` = :data:`GAP_UNIT` command units and every entry clipped to its
 bounds first, so :math:`z = 0` is the designer's inverse (``atcbaic``) and a
-positive crossing entry widens that side of the gap. The crossings move
+positive crossing entry widens that side of the gap. A crossing entry's lower
+bound is where that crossing reaches 0, so no entry has a flat stretch a search
+could drift into and not return from. The crossings move
 linearly because the designer's gap may be zero (``backlash-unknown``). An agent
 whose identified actuator is not a backlash starts from unit slope and zero
 width. The parameters are constants per agent, identified from closed-loop
@@ -95,8 +97,12 @@ class InverseSpace:
 
     @property
     def lower(self) -> np.ndarray:
-        """Lower bounds of z (3 N,)."""
-        return -self.upper
+        """Lower bounds of z (3 N,): the slope's, and each crossing at 0."""
+        low = np.empty((self.num_agents, 3))
+        low[:, 0] = -SLOPE_BOUND
+        low[:, 1] = -self.gap_right / GAP_UNIT
+        low[:, 2] = self.gap_left / GAP_UNIT
+        return low.reshape(-1)
 
     @property
     def upper(self) -> np.ndarray:
