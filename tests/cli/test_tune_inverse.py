@@ -248,3 +248,39 @@ def test_per_agent_costs_sum_to_the_team_cost_and_drive_a_run() -> None:
     out = tune(cfg)
     assert out.selected["cost"] < out.history[0]["cost"] - 0.05
     assert out.table != tune(TuneConfig(**SMALL)).table
+
+
+@pytest.mark.parametrize("name", ["backlash-unknown", "backlash-asym"])
+def test_default_bench_lists_the_shipped_identified_inverse(
+    name: str, tmp_path
+) -> None:
+    from train.bench.bundles import MODELS_DIR
+    from train.learn.tune import load_tuned
+
+    args = argparse.Namespace(
+        scenario=name,
+        controllers=None,
+        set=[],
+        policy=[],
+        seeds="0",
+        num_seeds=None,
+        horizon=2.0,
+        out=str(tmp_path / "out"),
+        no_figures=True,
+        no_progress=True,
+        chunk_size=16,
+        decompose=False,
+    )
+    cfg = bench_cli.config_from_args(args)
+    assert ROW in cfg.controllers
+    shipped = load_tuned(MODELS_DIR / name / ROW)
+    assert shipped["row"] == ROW
+    assert shipped["scenario"] == name
+    assert cfg.controller_options[ROW] == options_from_table(ROW, shipped["values"])
+    assert shipped["tuning"]["selection_seeds"] == [100, 101, 102, 103, 104]
+    # the shipped inverse builds on the scenario it was identified on
+    controllers.make(
+        ROW,
+        ControlContext.from_scenario(_scenario(name)),
+        **cfg.controller_options[ROW],
+    )

@@ -105,6 +105,10 @@ BLOCKS: tuple[ReportBlock, ...] = (
         ("bench", "--scenario", "backlash-wide-drift", "--decompose"),
     ),
     ReportBlock(
+        "bench-backlash-asym",
+        ("bench", "--scenario", "backlash-asym", "--decompose"),
+    ),
+    ReportBlock(
         "bench-backlash-mismatch",
         (
             "bench",
