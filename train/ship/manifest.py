@@ -165,6 +165,11 @@ _TUNE = (
     " --seed 0 --set budget_env_s=195100"
     ' --set \'tv_weight_by_kind=[["ugv",0.05],["wmr",0.3],["quad",2.0]]\''
 )
+#: The per-agent inverse search of ``masenv tune inverse`` (both backlash rows).
+_INVERSE = (
+    " --set budget_env_s=195100 --set noise=0.3 --set step=0.3 --set decay=0.99"
+    " --set per_agent=true --set tv_weight=1.0"
+)
 _TUNE_SMOKE = (
     "--set budget_env_s=300 --set directions=2 --set top=2"
     " --set seeds_per_direction=1 --no-progress"
@@ -212,6 +217,20 @@ SHIPPED: tuple[ShippedModel, ...] = (
     ShippedModel(
         "default/pid-ff",
         "tune pid-ff" + _TUNE,
+        "tuned",
+        bundle=".",
+        smoke_line=_TUNE_SMOKE,
+    ),
+    ShippedModel(
+        "backlash-unknown/atcbaic-ars-inverse",
+        "tune inverse --no-progress --set scenario=backlash-unknown" + _INVERSE,
+        "tuned",
+        bundle=".",
+        smoke_line=_TUNE_SMOKE,
+    ),
+    ShippedModel(
+        "backlash-asym/atcbaic-ars-inverse",
+        "tune inverse --no-progress --set scenario=backlash-asym" + _INVERSE,
         "tuned",
         bundle=".",
         smoke_line=_TUNE_SMOKE,
