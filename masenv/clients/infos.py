@@ -172,22 +172,21 @@ def agent_infos(
             }
             for a, cl in zip(agents, clipped, strict=True)
         }
-    ys = x[:, 0].tolist()
-    us = u.tolist()
-    ws = w.tolist()
-    rows = list(x)
     return {
         a: {
-            "y": ys[j],
+            "y": y,
             "y_ref": y_ref,
-            "tracking_error": ys[j] - y_ref,
-            "u": us[j],
-            "w": ws[j],
-            "x": rows[j],
-            "order": orders[j],
-            "action_clipped": clipped[j],
+            "tracking_error": y - y_ref,
+            "u": uj,
+            "w": wj,
+            "x": xj,
+            "order": order,
+            "action_clipped": cl,
             "TimeLimit.truncated": truncated,
             "end_reason": code,
         }
-        for j, a in enumerate(agents)
-    }
+        for a, y, uj, wj, xj, order, cl in zip(
+            agents, x[:, 0].tolist(), u.tolist(), w.tolist(), x, orders, clipped,
+            strict=True,
+        )
+    }  # fmt: skip

@@ -105,17 +105,21 @@ class BatchedCore:
         self.tick = max(p.ring, p.ring_comm)
         self.generators: list[np.random.Generator | None] = [None] * b
         self._needs_reset = np.ones(b, dtype=bool)
+        # how many envs were never reset (a Python int: the step's check is a
+        # truth test, not a numpy reduction)
+        self._unreset = b
 
     # views into the buffers: rebuilt after unpickling, since pickle (and deepcopy,
     # which SuperSuit's vector wrappers apply to the env) copies a view as an
     # independent array that the kernels would never write again
-    _VIEWS = ("_x", "_ag", "_ev", "_hx", "_hd0", "_hd1", "_views")
+    _VIEWS = ("_x", "_ag", "_ev", "_div", "_hx", "_hd0", "_hd1", "_views")
 
     def _bind_views(self) -> None:
         bufs = self.buffers
         self._x = A.view(bufs, "x")
         self._ag = A.view(bufs, "ag")
         self._ev = A.view(bufs, "ev")
+        self._div = self._ev[K.EV_DIVERGED]
         self._hx = A.view(bufs, "hx")
         self._hd0 = A.view(bufs, "hd0")
         self._hd1 = A.view(bufs, "hd1")
@@ -166,7 +170,7 @@ class BatchedCore:
     @property
     def diverged(self) -> BoolArray:
         """Envs whose state left the bound or became non-finite."""
-        return self._ev[K.EV_DIVERGED] != 0
+        return self._div != 0
 
     @property
     def u(self) -> FloatArray:
@@ -338,7 +342,9 @@ class BatchedCore:
         bufs = self.buffers
         K.observe_env(bufs.pf, bufs.pi, bufs.sf, bufs.si, b, self.obs)
         self.rew[b] = 0.0
-        self._needs_reset[b] = False
+        if self._needs_reset[b]:
+            self._needs_reset[b] = False
+            self._unreset -= 1
 
     def run_closed_loop(
         self,
@@ -376,7 +382,7 @@ class BatchedCore:
         records : dict of str to ndarray
             ``{"y", "u", "w"}`` if ``record``, else empty.
         """
-        if self._needs_reset.any():
+        if self._unreset:
             raise RuntimeError("BatchedCore.run_closed_loop called before reset")
         n_steps = check_int(n_steps, "n_steps", 0)
         b, n = self.num_envs, self.n_agents
@@ -394,7 +400,7 @@ class BatchedCore:
         rew_sum = np.zeros((b, n))
         actions = np.zeros((b, n, self.action_dim))
         bufs = self.buffers
-        loop = K.closed_loop_for(controller.kernel)
+        loop = K.closed_loop_for(controller.kernel, single=self._width == 1)
         self.tick = loop(
             n_steps,
             self.tick,
@@ -452,10 +458,10 @@ class BatchedCore:
         them with :mod:`masenv.simulator.validation`). Returns what :meth:`step`
         returns.
         """
-        if self._needs_reset.any():
+        if self._unreset:
             raise RuntimeError("BatchedCore.step called before reset of every env")
-        kernel = K.core_step
-        if self.threads > 1:
+        kernel = K.core_step_single if self._width == 1 else K.core_step
+        if self.threads > 1 and self._width > 1:
             max_threads = int(getattr(numba.config, "NUMBA_NUM_THREADS", 1))
             numba.set_num_threads(min(self.threads, max_threads))
             kernel = K.core_step_parallel
@@ -463,4 +469,4 @@ class BatchedCore:
         self.tick = kernel(
             self.tick, bufs.pf, bufs.pi, bufs.sf, bufs.si, actions, self.obs, self.rew
         )
-        return self.obs.copy(), self.rew.copy(), self.diverged
+        return self.obs.copy(), self.rew.copy(), self._div != 0

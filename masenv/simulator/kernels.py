@@ -104,13 +104,21 @@ __all__ = [
     "closed_loop_for",
     "core_step",
     "core_step_parallel",
+    "core_step_single",
     "observe_env",
     "scan_actions",
     "uniform01",
 ]
 
 
-@njit(cache=True, error_model="numpy")
+#: Compile-time chunk width of a specialisation: 0 in the generic kernels (the
+#: width is read from the scratch block), 1 in the single-env copies made by
+#: :func:`_specialise`. numba freezes a global at compile time, so with 1 every
+#: loop over the envs of a chunk has a known trip count of one and LLVM drops the
+#: loop machinery (vector body, remainder, alias checks) the batched layout needs.
+_FIXED_WIDTH = 0
+
+
 def _chunk_step(
     pf: np.ndarray,
     pi: np.ndarray,
@@ -131,9 +139,13 @@ def _chunk_step(
     """
     P = A.params(pf, pi)
     S = A.state(sf, si, pi)
-    width = S.scratch.shape[2]
-    b0 = chunk * width
-    nc = min(width, S.x.shape[2] - b0)
+    if _FIXED_WIDTH == 1:
+        b0 = chunk
+        nc = 1
+    else:
+        width = S.scratch.shape[2]
+        b0 = chunk * width
+        nc = min(width, S.x.shape[2] - b0)
     W = S.scratch[chunk]
     ag = S.ag
     umax = P.u_max
@@ -188,17 +200,39 @@ def _core_step(
     return tick + pi[pi[A.K_I_SCAL * A.DIR_COLS] + A.I_SUB]
 
 
+def _specialise(func: Callable[..., Any], name: str, **bindings: Any) -> Any:
+    """A copy of ``func`` named ``name`` whose globals are this module's, with
+    ``bindings`` replacing some of them.
+
+    numba reads a function's globals as compile-time constants, so each copy is its
+    own specialisation; the new name gives it its own numba cache entries.
+    """
+    scope = dict(globals())
+    scope.update(bindings)
+    copy = types.FunctionType(func.__code__.replace(co_name=name), scope, name)
+    copy.__qualname__ = name
+    copy.__doc__ = func.__doc__
+    return copy
+
+
+_chunk_step_py = _chunk_step
+#: The step body of one chunk, any chunk width.
+_chunk_step = njit(cache=True, error_model="numpy")(_chunk_step_py)  # type: ignore[assignment]
+#: The same for a single env (chunk width 1 known at compile time).
+_chunk_step_single = njit(cache=True, error_model="numpy")(
+    _specialise(_chunk_step_py, "_chunk_step_single", _FIXED_WIDTH=1)
+)
 #: Serial env step (``prange`` runs as ``range`` without ``parallel=True``).
 core_step = njit(cache=True, error_model="numpy")(_core_step)
-#: The same with the chunks spread over numba's threads. A renamed copy of the
-#: Python function, so that its numba cache entries do not collide with the serial
-#: ones.
-_core_step_parallel = types.FunctionType(
-    _core_step.__code__.replace(co_name="_core_step_parallel"), globals()
+#: The serial env step of a single env (a core of ``num_envs=1``): the same
+#: arithmetic in the same order, bit-identical, without the chunk loop machinery.
+core_step_single = njit(cache=True, error_model="numpy")(
+    _specialise(_core_step, "_core_step_single", _chunk_step=_chunk_step_single)
 )
-_core_step_parallel.__qualname__ = "_core_step_parallel"
+#: The same with the chunks spread over numba's threads (a renamed copy, so that
+#: its numba cache entries do not collide with the serial ones).
 core_step_parallel = njit(cache=True, parallel=True, error_model="numpy")(
-    _core_step_parallel
+    _specialise(_core_step, "_core_step_parallel")
 )
 
 
@@ -273,11 +307,12 @@ def _no_kernel(*args: object) -> None:
 
 #: The controller kernel the template calls; rebound in each specialisation's globals.
 _kernel: Callable[..., None] = _no_kernel
-#: Specialisations built so far, by the kernel's module and qualified name.
-_LOOPS: dict[tuple[str, str], Any] = {}
+#: Specialisations built so far, by the kernel's module and qualified name and
+#: whether the loop is the single-env one.
+_LOOPS: dict[tuple[str, str, bool], Any] = {}
 
 
-def closed_loop_for(kernel: Any) -> Any:
+def closed_loop_for(kernel: Any, single: bool = False) -> Any:
     """The fused closed loop compiled for controller ``kernel`` (one per kernel).
 
     ``loop(n_steps, tick, pf, pi, sf, si, obs, rew, c_state, c_ticks, c_par, c_cfg,
@@ -304,6 +339,9 @@ def closed_loop_for(kernel: Any) -> Any:
     kernel : numba dispatcher
         A module-level ``@njit`` function ``kernel(obs, out, state, ticks, par,
         cfg)`` (see :class:`controllers.base.PackedController`).
+    single : bool
+        The loop of a core of one env (it steps with the width-1 chunk body of
+        :data:`core_step_single`; bit-identical, and only valid for one env).
 
     Returns
     -------
@@ -326,16 +364,17 @@ def closed_loop_for(kernel: Any) -> Any:
         raise TypeError(
             f"closed_loop_for: kernel {qualname!r} must be a module-level function"
         )
-    key = (module, qualname)
+    if not isinstance(single, bool):
+        raise TypeError(f"closed_loop_for: single must be a bool, got {single!r}")
+    key = (module, qualname, single)
     loop = _LOOPS.get(key)
     if loop is None:
         name = "closed_loop__" + f"{module}__{qualname}".replace(".", "_")
-        scope = dict(globals())
-        scope["_kernel"] = kernel
-        func = types.FunctionType(
-            _closed_loop.__code__.replace(co_name=name), scope, name
-        )
-        func.__qualname__ = name
+        bindings: dict[str, Any] = {"_kernel": kernel}
+        if single:
+            name += "__single"
+            bindings["_chunk_step"] = _chunk_step_single
+        func = _specialise(_closed_loop, name, **bindings)
         func.__doc__ = closed_loop_for.__doc__
         loop = njit(cache=True, error_model="numpy")(func)
         _LOOPS[key] = loop

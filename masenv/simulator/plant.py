@@ -115,6 +115,7 @@ _STAGE_TIME = (0, 1, 1, 2)
 #: generic one). ``W`` is a chunk's scratch block (C-contiguous rows).
 _ROW_OP = "void(int64, float64[:, ::1], int64, int64, int64)"
 _ROW_ACC = "void(int64, float64[:, ::1], int64, int64, float64, int64, int64)"
+_LANE_ACC = "void(int64, float64[:, ::1], int64, int64, float64, int64)"
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -238,6 +239,47 @@ def _acc_g(
             W[dst, b] += coef if pre < 0 else W[pre, b]
 
 
+@njit(_LANE_ACC, cache=True, error_model="numpy")
+def _acc_g_lane(
+    kind: int, W: np.ndarray, src: int, dst: int, coef: float, pre: int
+) -> None:
+    """:func:`_acc_g` on a chunk of one env: the same operations on lane 0, without
+    the loop machinery (the single-env step calls this)."""
+    m = coef if pre < 0 else W[pre, 0]
+    if kind == G_LINEAR:
+        W[dst, 0] += m * W[src, 0]
+    elif kind in (G_SIN, G_COS):
+        shift = 0 if kind == G_SIN else 1
+        v = W[src, 0]
+        W[dst, 0] += m * _trig_lane(v, shift)
+        v = W[src, 0]
+        if not abs(v) <= TRIG_LIMIT:  # libm past the exact reduction, as _acc_g
+            m = coef if pre < 0 else W[pre, 0]
+            W[dst, 0] += m * (math.sin(v) if shift == 0 else math.cos(v))
+    elif kind == G_TANH:
+        W[dst, 0] += m * tanh_v(W[src, 0])
+    elif kind == G_XABSX:
+        v = W[src, 0]
+        W[dst, 0] += m * (v * abs(v))
+    elif kind == G_SQUARE:
+        v = W[src, 0]
+        W[dst, 0] += m * (v * v)
+    else:  # constant factor
+        W[dst, 0] += m
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _acc(
+    kind: int, W: np.ndarray, src: int, dst: int, coef: float, pre: int, nc: int
+) -> None:
+    """:func:`_acc_g`, or :func:`_acc_g_lane` for a chunk of one env (a constant
+    ``nc`` of 1 in the single-env step keeps only that branch)."""
+    if nc == 1:
+        _acc_g_lane(kind, W, src, dst, coef, pre)
+    else:
+        _acc_g(kind, W, src, dst, coef, pre, nc)
+
+
 @njit(cache=True, inline="always", error_model="numpy")
 def _add_term(
     W: np.ndarray,
@@ -265,13 +307,13 @@ def _add_term(
             for b in range(nc):
                 W[R_TMP, b] = coef
         _mul_g(k1, W, src1, R_TMP, nc)
-        _acc_g(k2, W, src2, dst, 0.0, R_TMP, nc)
+        _acc(k2, W, src2, dst, 0.0, R_TMP, nc)
     elif f1:
-        _acc_g(k1, W, src1, dst, coef, pre, nc)
+        _acc(k1, W, src1, dst, coef, pre, nc)
     elif f2:
-        _acc_g(k2, W, src2, dst, coef, pre, nc)
+        _acc(k2, W, src2, dst, coef, pre, nc)
     else:
-        _acc_g(G_CONST, W, 0, dst, coef, pre, nc)
+        _acc(G_CONST, W, 0, dst, coef, pre, nc)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -384,9 +426,9 @@ def _frozen_part(
         for b in range(nc):
             W[row, b] = 0.0
         if d1 >= 0:
-            _acc_g(P.t_k1[q], W, R_XD + d1 - d_lo, row, P.t_coef[q], -1, nc)
+            _acc(P.t_k1[q], W, R_XD + d1 - d_lo, row, P.t_coef[q], -1, nc)
         else:
-            _acc_g(P.t_k2[q], W, R_XD + d2 - d_lo, row, P.t_coef[q], -1, nc)
+            _acc(P.t_k2[q], W, R_XD + d2 - d_lo, row, P.t_coef[q], -1, nc)
 
 
 @njit(cache=True, inline="always", error_model="numpy")

@@ -160,7 +160,7 @@ core.reset([0])
 ctl = controllers.make("{name}", ControlContext.from_scenario(scn))
 ctl.reset(1)
 core.run_closed_loop(ctl, 2)
-loop = kernels.closed_loop_for(ctl.kernel)
+loop = kernels.closed_loop_for(ctl.kernel, single=True)  # the loop of one env
 misses = {{}}
 for d in gc.get_objects():
     if isinstance(d, CPUDispatcher) and jitcache.project_root_of(
@@ -222,6 +222,15 @@ def test_closed_loop_for_one_cached_loop_per_kernel() -> None:
     assert loop.py_func.__globals__["_kernel"] is pid_step
     assert other.py_func.__globals__["_kernel"] is atcbaic_step
     assert isinstance(loop._cache._impl.locator, jitcache._DependencyStampMixin)
+    # the single-env loop is its own specialisation over the width-1 chunk step
+    single = kernels.closed_loop_for(pid_step, single=True)
+    assert single is not loop
+    assert kernels.closed_loop_for(pid_step, single=True) is single
+    name = single.py_func.__qualname__
+    assert name == "closed_loop__controllers_pid__pid_step__single"
+    assert single.py_func.__globals__["_chunk_step"] is kernels._chunk_step_single
+    assert loop.py_func.__globals__["_chunk_step"] is kernels._chunk_step
+    assert isinstance(single._cache._impl.locator, jitcache._DependencyStampMixin)
 
 
 def test_closed_loop_for_rejects_what_it_cannot_cache() -> None:
