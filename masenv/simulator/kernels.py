@@ -71,6 +71,7 @@ from masenv.simulator.plant import (
     EV_SIZE,
     EV_STEP,
     plant_step,
+    plant_step_single,
 )
 
 __all__ = [
@@ -220,7 +221,12 @@ _chunk_step_py = _chunk_step
 _chunk_step = njit(cache=True, error_model="numpy")(_chunk_step_py)  # type: ignore[assignment]
 #: The same for a single env (chunk width 1 known at compile time).
 _chunk_step_single = njit(cache=True, error_model="numpy")(
-    _specialise(_chunk_step_py, "_chunk_step_single", _FIXED_WIDTH=1)
+    _specialise(
+        _chunk_step_py,
+        "_chunk_step_single",
+        _FIXED_WIDTH=1,
+        plant_step=plant_step_single,
+    )
 )
 #: Serial env step (``prange`` runs as ``range`` without ``parallel=True``).
 core_step = njit(cache=True, error_model="numpy")(_core_step)

@@ -58,6 +58,8 @@ References
 from __future__ import annotations
 
 import math
+import types
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -79,7 +81,7 @@ from masenv.simulator.compile import (
 from masenv.simulator.config import MAX_ORDER
 from masenv.simulator.vecmath import TRIG_LIMIT, cos_v, sin_v, tanh_v
 
-__all__ = ["plant_step"]
+__all__ = ["plant_step", "plant_step_single"]
 
 # rows of State.ag: per-agent signals
 AG_W = 0  # actuator output w(u)
@@ -115,7 +117,6 @@ _STAGE_TIME = (0, 1, 1, 2)
 #: generic one). ``W`` is a chunk's scratch block (C-contiguous rows).
 _ROW_OP = "void(int64, float64[:, ::1], int64, int64, int64)"
 _ROW_ACC = "void(int64, float64[:, ::1], int64, int64, float64, int64, int64)"
-_LANE_ACC = "void(int64, float64[:, ::1], int64, int64, float64, int64)"
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -239,12 +240,12 @@ def _acc_g(
             W[dst, b] += coef if pre < 0 else W[pre, b]
 
 
-@njit(_LANE_ACC, cache=True, error_model="numpy")
+@njit(cache=True, inline="always", error_model="numpy")
 def _acc_g_lane(
     kind: int, W: np.ndarray, src: int, dst: int, coef: float, pre: int
 ) -> None:
     """:func:`_acc_g` on a chunk of one env: the same operations on lane 0, without
-    the loop machinery (the single-env step calls this)."""
+    the loop machinery and the call (inlined into :data:`plant_step_single`)."""
     m = coef if pre < 0 else W[pre, 0]
     if kind == G_LINEAR:
         W[dst, 0] += m * W[src, 0]
@@ -269,15 +270,11 @@ def _acc_g_lane(
 
 
 @njit(cache=True, inline="always", error_model="numpy")
-def _acc(
+def _acc_g_one(
     kind: int, W: np.ndarray, src: int, dst: int, coef: float, pre: int, nc: int
 ) -> None:
-    """:func:`_acc_g`, or :func:`_acc_g_lane` for a chunk of one env (a constant
-    ``nc`` of 1 in the single-env step keeps only that branch)."""
-    if nc == 1:
-        _acc_g_lane(kind, W, src, dst, coef, pre)
-    else:
-        _acc_g(kind, W, src, dst, coef, pre, nc)
+    """:func:`_acc_g`'s stand-in in :data:`plant_step_single` (``nc`` is 1)."""
+    _acc_g_lane(kind, W, src, dst, coef, pre)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -307,13 +304,13 @@ def _add_term(
             for b in range(nc):
                 W[R_TMP, b] = coef
         _mul_g(k1, W, src1, R_TMP, nc)
-        _acc(k2, W, src2, dst, 0.0, R_TMP, nc)
+        _acc_g(k2, W, src2, dst, 0.0, R_TMP, nc)
     elif f1:
-        _acc(k1, W, src1, dst, coef, pre, nc)
+        _acc_g(k1, W, src1, dst, coef, pre, nc)
     elif f2:
-        _acc(k2, W, src2, dst, coef, pre, nc)
+        _acc_g(k2, W, src2, dst, coef, pre, nc)
     else:
-        _acc(G_CONST, W, 0, dst, coef, pre, nc)
+        _acc_g(G_CONST, W, 0, dst, coef, pre, nc)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -426,9 +423,9 @@ def _frozen_part(
         for b in range(nc):
             W[row, b] = 0.0
         if d1 >= 0:
-            _acc(P.t_k1[q], W, R_XD + d1 - d_lo, row, P.t_coef[q], -1, nc)
+            _acc_g(P.t_k1[q], W, R_XD + d1 - d_lo, row, P.t_coef[q], -1, nc)
         else:
-            _acc(P.t_k2[q], W, R_XD + d2 - d_lo, row, P.t_coef[q], -1, nc)
+            _acc_g(P.t_k2[q], W, R_XD + d2 - d_lo, row, P.t_coef[q], -1, nc)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -618,3 +615,27 @@ def plant_step(P: Params, S: State, W: np.ndarray, tick: int, b0: int, nc: int) 
             step[e] += 1
         elif W[R_OK, b] != 0.0:
             div[e] = 1
+
+
+def _single_env_variant() -> Any:
+    """:func:`plant_step` for a chunk of one env, with the term helper inlined.
+
+    The inlined functions on the path from :func:`plant_step` to :func:`_acc_g`
+    are copied into one scope where ``_acc_g`` is :func:`_acc_g_one`, so the
+    single-env step adds each term in place (no call, no loop) while the batched
+    step keeps one compiled copy of the vectorised helper. The arithmetic is the
+    same, operation for operation.
+    """
+    scope = dict(globals())
+    scope["_acc_g"] = _acc_g_one
+    for name in ("_add_term", "_frozen_part", "_stage_rhs", "plant_step"):
+        py_func = globals()[name].py_func
+        copy = types.FunctionType(py_func.__code__, scope, name)
+        copy.__qualname__ = f"{name}__single"
+        copy.__doc__ = py_func.__doc__
+        scope[name] = njit(inline="always", error_model="numpy")(copy)
+    return scope["plant_step"]
+
+
+#: :func:`plant_step` of the single-env kernels (``kernels.core_step_single``).
+plant_step_single = _single_env_variant()
