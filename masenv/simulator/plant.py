@@ -296,6 +296,7 @@ def _add_term(
     """
     f1 = src1 >= 0 and k1 != G_CONST
     f2 = src2 >= 0 and k2 > 0
+    kind, src, c, p = G_CONST, 0, coef, pre  # no read factor: the coefficient
     if f1 and f2:
         if pre >= 0:
             for b in range(nc):
@@ -304,13 +305,13 @@ def _add_term(
             for b in range(nc):
                 W[R_TMP, b] = coef
         _mul_g(k1, W, src1, R_TMP, nc)
-        _acc_g(k2, W, src2, dst, 0.0, R_TMP, nc)
+        kind, src, c, p = k2, src2, 0.0, R_TMP
     elif f1:
-        _acc_g(k1, W, src1, dst, coef, pre, nc)
+        kind, src = k1, src1
     elif f2:
-        _acc_g(k2, W, src2, dst, coef, pre, nc)
-    else:
-        _acc_g(G_CONST, W, 0, dst, coef, pre, nc)
+        kind, src = k2, src2
+    # one call site: the single-env step inlines the helper here
+    _acc_g(kind, W, src, dst, c, p, nc)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -423,9 +424,10 @@ def _frozen_part(
         for b in range(nc):
             W[row, b] = 0.0
         if d1 >= 0:
-            _acc_g(P.t_k1[q], W, R_XD + d1 - d_lo, row, P.t_coef[q], -1, nc)
+            kind, d = P.t_k1[q], d1
         else:
-            _acc_g(P.t_k2[q], W, R_XD + d2 - d_lo, row, P.t_coef[q], -1, nc)
+            kind, d = P.t_k2[q], d2
+        _acc_g(kind, W, R_XD + d - d_lo, row, P.t_coef[q], -1, nc)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
