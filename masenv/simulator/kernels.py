@@ -218,7 +218,7 @@ def _specialise(func: Callable[..., Any], name: str, **bindings: Any) -> Any:
 
 _chunk_step_py = _chunk_step
 #: The step body of one chunk, any chunk width.
-_chunk_step = njit(cache=True, error_model="numpy")(_chunk_step_py)  # type: ignore[assignment]
+_chunk_step = njit(cache=True, error_model="numpy")(_chunk_step_py)
 #: The same for a single env (chunk width 1 known at compile time).
 _chunk_step_single = njit(cache=True, error_model="numpy")(
     _specialise(

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import copy
 import math
+from typing import Any
 
 import numpy as np
 import pytest
@@ -115,7 +116,7 @@ def test_the_single_env_closed_loop_equals_the_generic_loop(name: str) -> None:
     ctx = ControlContext.from_scenario(scn)
     core = BatchedCore(scn, 1)
     core.reset([3])
-    ctl = controllers.make(name, ctx)
+    ctl: Any = controllers.make(name, ctx)  # a packed controller (kernel, state)
     ctl.reset(1)
     twin, twin_ctl = copy.deepcopy(core), copy.deepcopy(ctl)
     n = 40
