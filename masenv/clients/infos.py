@@ -130,8 +130,8 @@ def agent_infos(
     agents: Sequence[str],
     level: str,
     x: np.ndarray,
-    u: np.ndarray,
-    w: np.ndarray,
+    u: Sequence[float],
+    w: Sequence[float],
     y_ref: float,
     orders: Sequence[int],
     clipped: Sequence[bool],
@@ -148,8 +148,8 @@ def agent_infos(
         One of :data:`INFO_LEVELS`.
     x : ndarray, shape (N, n_max)
         True states (rows become the ``x`` entries: pass a fresh array).
-    u, w : ndarray, shape (N,)
-        Commands and actuator outputs.
+    u, w : sequence of float
+        Commands and actuator outputs (N each).
     y_ref : float
         Leader output.
     orders : sequence of int
@@ -186,7 +186,7 @@ def agent_infos(
             "end_reason": code,
         }
         for a, y, uj, wj, xj, order, cl in zip(
-            agents, x[:, 0].tolist(), u.tolist(), w.tolist(), x, orders, clipped,
+            agents, x[:, 0].tolist(), u, w, x, orders, clipped,
             strict=True,
         )
     }  # fmt: skip

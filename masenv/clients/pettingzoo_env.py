@@ -41,6 +41,8 @@ __all__ = ["ConsensusAECEnv", "ConsensusEnv", "env", "parallel_env", "raw_env"]
 #: Longest episode whose leader outputs are tabulated at construction (8 bytes a
 #: step); longer episodes evaluate the leader beyond it.
 Y_REF_TABLE_MAX = 100_000
+#: Stand-in for the state rows below ``info_level="full"`` (never read there).
+_NO_ROWS = np.zeros((0, 0))
 
 
 class ConsensusEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
@@ -324,13 +326,13 @@ class ConsensusEnv(ParallelEnv[str, np.ndarray, np.ndarray]):
         self, clipped: list[bool], truncated: bool, code: int
     ) -> dict[str, dict[str, Any]]:
         level = self.info_level
-        core = self.core
-        if level != "full":
-            x = u = w = core.x[0]  # unused below this level
+        u: list[float]
+        w: list[float]
+        if level != "full":  # x, u, w and y_ref are not read below this level
+            x, u, w = _NO_ROWS, [], []
             y_ref = 0.0
         else:
-            x = core.x[0].copy()
-            u, w = core.u[0], core.w[0]
+            x, u, w = self.core.env_signals(0)
             y_ref = self._y_ref()
         return agent_infos(
             self.possible_agents, level, x, u, w, y_ref, self._orders, clipped,

@@ -187,6 +187,19 @@ class BatchedCore:
         """Measured outputs (B, N) (view)."""
         return self._ag[K.AG_YMEAS].T
 
+    def env_signals(self, b: int) -> tuple[FloatArray, list[float], list[float]]:
+        """True states, commands and actuator outputs of env ``b`` in one read.
+
+        Returns
+        -------
+        x : ndarray, shape (N, n_max)
+            A fresh copy of the padded true states.
+        u, w : list of float
+            Commands held over the last env step and actuator outputs (N each).
+        """
+        w, u = self._ag[K.AG_W : K.AG_U + 1, :, b].tolist()
+        return self._x[:, :, b].copy(), u, w
+
     @property
     def ag(self) -> FloatArray:
         """Per-agent signals (B, N, AG), columns ``K.AG_*`` (view)."""

@@ -165,3 +165,20 @@ def test_a_core_refuses_to_step_until_every_env_was_reset() -> None:
     core.step(zeros)
     with pytest.raises(RuntimeError, match="before reset"):
         twin.step(zeros)  # the copy was made before env 0's reset
+
+
+def test_env_signals_reads_one_env_of_a_batch() -> None:
+    """``env_signals(b)``: env b's states (a fresh copy), commands and outputs."""
+    scn = SCENARIOS["default"]()
+    core = BatchedCore(scn, 3)
+    core.reset([0, 1, 2])
+    core.step(_random_actions(scn, 3, steps=1)[0] * 10.0)
+    for b in range(3):
+        x, u, w = core.env_signals(b)
+        assert _bits(x) == _bits(core.x[b].copy())
+        assert u == core.u[b].tolist()
+        assert w == core.w[b].tolist()
+        assert len(set(u)) == scn.size  # distinct commands: rows not swapped
+        x[:] = 7.0
+        assert not np.array_equal(core.x[b], x)  # a copy, not a view
+    assert core.env_signals(0)[1] != core.env_signals(1)[1]

@@ -146,6 +146,7 @@ class NullCore:
         self.obs = core.obs
         self.reset = core.reset
         self.reference = core.reference
+        self.env_signals = core.env_signals
 
     @property
     def u(self) -> Any:
