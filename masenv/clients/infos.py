@@ -130,8 +130,8 @@ def agent_infos(
     agents: Sequence[str],
     level: str,
     x: np.ndarray,
-    u: np.ndarray,
-    w: np.ndarray,
+    u: Sequence[float],
+    w: Sequence[float],
     y_ref: float,
     orders: Sequence[int],
     clipped: Sequence[bool],
@@ -148,8 +148,8 @@ def agent_infos(
         One of :data:`INFO_LEVELS`.
     x : ndarray, shape (N, n_max)
         True states (rows become the ``x`` entries: pass a fresh array).
-    u, w : ndarray, shape (N,)
-        Commands and actuator outputs.
+    u, w : sequence of float
+        Commands and actuator outputs (N each).
     y_ref : float
         Leader output.
     orders : sequence of int
@@ -172,22 +172,21 @@ def agent_infos(
             }
             for a, cl in zip(agents, clipped, strict=True)
         }
-    ys = x[:, 0].tolist()
-    us = u.tolist()
-    ws = w.tolist()
-    rows = list(x)
     return {
         a: {
-            "y": ys[j],
+            "y": y,
             "y_ref": y_ref,
-            "tracking_error": ys[j] - y_ref,
-            "u": us[j],
-            "w": ws[j],
-            "x": rows[j],
-            "order": orders[j],
-            "action_clipped": clipped[j],
+            "tracking_error": y - y_ref,
+            "u": uj,
+            "w": wj,
+            "x": xj,
+            "order": order,
+            "action_clipped": cl,
             "TimeLimit.truncated": truncated,
             "end_reason": code,
         }
-        for j, a in enumerate(agents)
-    }
+        for a, y, uj, wj, xj, order, cl in zip(
+            agents, x[:, 0].tolist(), u, w, x, orders, clipped,
+            strict=True,
+        )
+    }  # fmt: skip

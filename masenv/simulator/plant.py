@@ -58,6 +58,8 @@ References
 from __future__ import annotations
 
 import math
+import types
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -79,7 +81,7 @@ from masenv.simulator.compile import (
 from masenv.simulator.config import MAX_ORDER
 from masenv.simulator.vecmath import TRIG_LIMIT, cos_v, sin_v, tanh_v
 
-__all__ = ["plant_step"]
+__all__ = ["plant_step", "plant_step_single"]
 
 # rows of State.ag: per-agent signals
 AG_W = 0  # actuator output w(u)
@@ -239,6 +241,43 @@ def _acc_g(
 
 
 @njit(cache=True, inline="always", error_model="numpy")
+def _acc_g_lane(
+    kind: int, W: np.ndarray, src: int, dst: int, coef: float, pre: int
+) -> None:
+    """:func:`_acc_g` on a chunk of one env: the same operations on lane 0, without
+    the loop machinery and the call (inlined into :data:`plant_step_single`)."""
+    m = coef if pre < 0 else W[pre, 0]
+    if kind == G_LINEAR:
+        W[dst, 0] += m * W[src, 0]
+    elif kind in (G_SIN, G_COS):
+        shift = 0 if kind == G_SIN else 1
+        v = W[src, 0]
+        W[dst, 0] += m * _trig_lane(v, shift)
+        v = W[src, 0]
+        if not abs(v) <= TRIG_LIMIT:  # libm past the exact reduction, as _acc_g
+            m = coef if pre < 0 else W[pre, 0]
+            W[dst, 0] += m * (math.sin(v) if shift == 0 else math.cos(v))
+    elif kind == G_TANH:
+        W[dst, 0] += m * tanh_v(W[src, 0])
+    elif kind == G_XABSX:
+        v = W[src, 0]
+        W[dst, 0] += m * (v * abs(v))
+    elif kind == G_SQUARE:
+        v = W[src, 0]
+        W[dst, 0] += m * (v * v)
+    else:  # constant factor
+        W[dst, 0] += m
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _acc_g_one(
+    kind: int, W: np.ndarray, src: int, dst: int, coef: float, pre: int, nc: int
+) -> None:
+    """:func:`_acc_g`'s stand-in in :data:`plant_step_single` (``nc`` is 1)."""
+    _acc_g_lane(kind, W, src, dst, coef, pre)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
 def _add_term(
     W: np.ndarray,
     coef: float,
@@ -257,6 +296,7 @@ def _add_term(
     """
     f1 = src1 >= 0 and k1 != G_CONST
     f2 = src2 >= 0 and k2 > 0
+    kind, src, c, p = G_CONST, 0, coef, pre  # no read factor: the coefficient
     if f1 and f2:
         if pre >= 0:
             for b in range(nc):
@@ -265,13 +305,13 @@ def _add_term(
             for b in range(nc):
                 W[R_TMP, b] = coef
         _mul_g(k1, W, src1, R_TMP, nc)
-        _acc_g(k2, W, src2, dst, 0.0, R_TMP, nc)
+        kind, src, c, p = k2, src2, 0.0, R_TMP
     elif f1:
-        _acc_g(k1, W, src1, dst, coef, pre, nc)
+        kind, src = k1, src1
     elif f2:
-        _acc_g(k2, W, src2, dst, coef, pre, nc)
-    else:
-        _acc_g(G_CONST, W, 0, dst, coef, pre, nc)
+        kind, src = k2, src2
+    # one call site: the single-env step inlines the helper here
+    _acc_g(kind, W, src, dst, c, p, nc)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -384,9 +424,10 @@ def _frozen_part(
         for b in range(nc):
             W[row, b] = 0.0
         if d1 >= 0:
-            _acc_g(P.t_k1[q], W, R_XD + d1 - d_lo, row, P.t_coef[q], -1, nc)
+            kind, d = P.t_k1[q], d1
         else:
-            _acc_g(P.t_k2[q], W, R_XD + d2 - d_lo, row, P.t_coef[q], -1, nc)
+            kind, d = P.t_k2[q], d2
+        _acc_g(kind, W, R_XD + d - d_lo, row, P.t_coef[q], -1, nc)
 
 
 @njit(cache=True, inline="always", error_model="numpy")
@@ -576,3 +617,27 @@ def plant_step(P: Params, S: State, W: np.ndarray, tick: int, b0: int, nc: int) 
             step[e] += 1
         elif W[R_OK, b] != 0.0:
             div[e] = 1
+
+
+def _single_env_variant() -> Any:
+    """:func:`plant_step` for a chunk of one env, with the term helper inlined.
+
+    The inlined functions on the path from :func:`plant_step` to :func:`_acc_g`
+    are copied into one scope where ``_acc_g`` is :func:`_acc_g_one`, so the
+    single-env step adds each term in place (no call, no loop) while the batched
+    step keeps one compiled copy of the vectorised helper. The arithmetic is the
+    same, operation for operation.
+    """
+    scope = dict(globals())
+    scope["_acc_g"] = _acc_g_one
+    for name in ("_add_term", "_frozen_part", "_stage_rhs", "plant_step"):
+        py_func = globals()[name].py_func
+        copy = types.FunctionType(py_func.__code__, scope, name)
+        copy.__qualname__ = f"{name}__single"
+        copy.__doc__ = py_func.__doc__
+        scope[name] = njit(inline="always", error_model="numpy")(copy)
+    return scope["plant_step"]
+
+
+#: :func:`plant_step` of the single-env kernels (``kernels.core_step_single``).
+plant_step_single = _single_env_variant()
