@@ -8,12 +8,16 @@ type), normalised by frozen per-entry statistics held as buffers:
 
 .. math::
 
-    \hat o = \mathrm{clip}\big((o - m) / s, -c, c\big), \qquad
+    \hat o = \mathrm{clip}\big(g((o - m) / s), -c, c\big), \qquad
     \mu = W_L\,\phi(\cdots\phi(W_1 \hat o + b_1)\cdots) + b_L, \qquad
     a \sim \mathcal N(\mu, \mathrm{diag}(e^{2\sigma})),
 
 with ``phi`` the hidden activation and ``sigma`` a state-independent log-std. The
-deterministic action is ``clip(mu, -1, 1)``.
+deterministic action is ``clip(mu, -1, 1)``. ``g`` is the identity, or on the
+entries flagged in ``obs_symlog`` the signed logarithm
+``g(z) = sign(z) log(1 + |z|)``: linear for ``|z| << 1``, logarithmic beyond, so
+one input resolves an error of one scale unit (e.g. a millimetre) and still tells
+a metre from ten without saturating the first layer.
 
 :class:`TorchPolicy` is the same actor as plain arrays: it acts with numpy (no torch
 thread pool, no autograd: the bench runs many small batches) and implements the
@@ -105,6 +109,7 @@ class GaussianActor(torch.nn.Module):
 
     obs_loc: torch.Tensor
     obs_scale: torch.Tensor
+    obs_symlog: torch.Tensor
 
     def __init__(
         self,
@@ -128,22 +133,29 @@ class GaussianActor(torch.nn.Module):
         self.log_std = torch.nn.Parameter(torch.full((n_out,), float(log_std_init)))
         self.register_buffer("obs_loc", torch.zeros(n_in))
         self.register_buffer("obs_scale", torch.ones(n_in))
+        self.register_buffer("obs_symlog", torch.zeros(n_in, dtype=torch.bool))
         orthogonal_init(self.body, self.mean, HEAD_GAIN)
 
     def normalise(self, obs: torch.Tensor) -> torch.Tensor:
         """Normalised, clipped inputs."""
         z = (obs - self.obs_loc) / self.obs_scale
+        z = torch.where(self.obs_symlog, torch.sign(z) * torch.log1p(z.abs()), z)
         return torch.clamp(z, -self.clip_obs, self.clip_obs)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         """Mean action (unclipped) of raw policy inputs."""
         return self.mean(self.body(self.normalise(obs)))
 
-    def set_input_scales(self, loc: np.ndarray, scale: np.ndarray) -> None:
-        """Freeze the normalisation statistics (loc, scale > 0)."""
+    def set_input_scales(
+        self, loc: np.ndarray, scale: np.ndarray, symlog: np.ndarray | None = None
+    ) -> None:
+        """Freeze the normalisation statistics (loc, scale > 0) and, if given,
+        the signed-log mask."""
         with torch.no_grad():
             self.obs_loc.copy_(torch.as_tensor(loc, dtype=torch.float32))
             self.obs_scale.copy_(torch.as_tensor(scale, dtype=torch.float32))
+            if symlog is not None:
+                self.obs_symlog.copy_(torch.as_tensor(symlog, dtype=torch.bool))
 
     def layers_np(self) -> list[tuple[np.ndarray, np.ndarray]]:
         """``(W, b)`` of every linear layer, input first (float64 copies)."""
@@ -222,6 +234,9 @@ class TorchPolicy:
         Hidden activation (``"tanh"`` or ``"relu"``).
     obs_loc, obs_scale : ndarray, shape (P,)
         Frozen input normalisation (``obs_scale > 0``).
+    obs_symlog : ndarray of bool, shape (P,), optional
+        Entries read through the signed logarithm after the scale (module
+        docstring); None: none.
     clip_obs : float
         Clip of normalised inputs.
     kind : str
@@ -242,6 +257,7 @@ class TorchPolicy:
     activation: str
     obs_loc: np.ndarray
     obs_scale: np.ndarray
+    obs_symlog: np.ndarray | None = None
     clip_obs: float = DEFAULT_CLIP_OBS
     kind: str = "ppo"
     scenario: str = "default"
@@ -288,6 +304,11 @@ class TorchPolicy:
         if (scale <= 0).any():
             raise ValueError(f"{o}.obs_scale: must be > 0")
         self.obs_loc, self.obs_scale = loc, scale
+        flags = np.zeros(p, dtype=bool) if self.obs_symlog is None else self.obs_symlog
+        flags = np.asarray(flags)
+        if flags.shape != (p,) or flags.dtype != np.bool_:
+            raise ValueError(f"{o}.obs_symlog: expected booleans of shape ({p},)")
+        self.obs_symlog = flags
         c = self.clip_obs
         if isinstance(c, bool) or not isinstance(c, (int, float)) or not c > 0:
             raise ValueError(f"{o}.clip_obs: a number > 0, got {c!r}")
@@ -302,6 +323,7 @@ class TorchPolicy:
             activation=actor.activation,
             obs_loc=actor.obs_loc.detach().double().numpy().copy(),
             obs_scale=actor.obs_scale.detach().double().numpy().copy(),
+            obs_symlog=actor.obs_symlog.detach().numpy().copy(),
             clip_obs=actor.clip_obs,
             **kwargs,
         )
@@ -328,9 +350,9 @@ class TorchPolicy:
 
     def mean(self, obs: np.ndarray) -> np.ndarray:
         """Unclipped mean actions (M, A) of flat policy inputs (M, P)."""
-        z = np.clip(
-            (obs - self.obs_loc) / self.obs_scale, -self.clip_obs, self.clip_obs
-        )
+        z = (obs - self.obs_loc) / self.obs_scale
+        z = np.where(self.obs_symlog, np.sign(z) * np.log1p(np.abs(z)), z)
+        z = np.clip(z, -self.clip_obs, self.clip_obs)
         for w, b in self.layers[:-1]:
             z = _activation_np(self.activation, z @ w.T + b)
         w, b = self.layers[-1]
@@ -373,6 +395,8 @@ class TorchPolicy:
             "obs_loc": self.obs_loc,
             "obs_scale": self.obs_scale,
         }
+        if self.obs_symlog is not None and self.obs_symlog.any():
+            arrays["obs_symlog"] = self.obs_symlog
         for k, (w, b) in enumerate(self.layers):
             arrays[f"w{k}"] = w
             arrays[f"b{k}"] = b
@@ -437,6 +461,7 @@ class TorchPolicy:
                 activation=str(meta["activation"]),
                 obs_loc=arrays["obs_loc"],
                 obs_scale=arrays["obs_scale"],
+                obs_symlog=arrays.get("obs_symlog"),
                 clip_obs=meta.get("clip_obs", DEFAULT_CLIP_OBS),
                 kind=str(meta["kind"]),
                 scenario=str(meta["scenario"]),

@@ -118,12 +118,134 @@ def test_running_stats_equal_the_moments_of_all_batches() -> None:
         ("episode_seconds", -1.0),
         ("learn_std", 1),
         ("scenario", "nope"),
+        ("input_scales", (("xi", 0.1),)),  # needs input_norm="fixed"
+        ("input_symlog", ("xi",)),  # needs input_norm="fixed"
+        ("tv_weight_by_kind", (("boat", 1.0),)),
+        ("tv_weight_by_kind", (("ugv", -1.0),)),
+        ("tv_weight_by_kind", (("ugv", 1.0), ("ugv", 2.0))),
     ],
 )
 def test_config_rejects_bad_fields_by_name(field: str, value: Any) -> None:
     kwargs: dict[str, Any] = {field: value}
     with pytest.raises(ValueError, match=f"BatchedPPOConfig.{field}"):
         bp.BatchedPPOConfig(**kwargs)
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("input_scales", (("xi", 0.0),)),
+        ("input_scales", (("xi", 0.1), ("xi", 0.2))),
+        ("input_scales", "xi"),
+        ("input_symlog", ("xi", "xi")),
+    ],
+)
+def test_fixed_scales_reject_bad_pairs_by_name(field: str, value: Any) -> None:
+    with pytest.raises(ValueError, match=f"BatchedPPOConfig.{field}"):
+        bp.BatchedPPOConfig(input_norm="fixed", **{field: value})
+
+
+#: The learner view of the recipe tests: the tiny trainer's with the local features.
+FEATURED = {
+    **TINY,
+    "policy_entries": ("kind", "xi", "xi_rate", "y_rate"),
+    "input_norm": "fixed",
+}
+
+
+def test_fixed_scales_divide_named_blocks_and_symlog_compresses() -> None:
+    cfg = bp.BatchedPPOConfig(
+        **FEATURED,
+        input_scales=(("xi", 0.001), ("xi_rate", 0.01)),
+        input_symlog=("xi",),
+    )
+    trainer = bp.BatchedPPO(cfg)
+    trainer.iterate()
+    pin = trainer.policy_input
+    i, r = pin.offset("xi"), pin.offset("xi_rate")
+    scale = trainer.actor.obs_scale.numpy()
+    assert scale[i] == pytest.approx(0.001)
+    assert scale[r] == pytest.approx(0.01)
+    assert (scale[: pin.offset("xi")] == 1.0).all()  # the kind one-hot: raw
+    assert (trainer.actor.obs_loc.numpy() == 0.0).all()  # fixed: no shift
+    obs = torch.zeros(3, pin.size)
+    obs[:, i] = torch.tensor([0.001, -1.0, 0.0])
+    obs[:, r] = 0.05
+    z = trainer.actor.normalise(obs)
+    expect = [math.log(2.0), -math.log(1001.0), 0.0]
+    np.testing.assert_allclose(z[:, i].numpy(), expect, rtol=1e-6)
+    np.testing.assert_allclose(z[:, r].numpy(), 5.0, rtol=1e-6)  # linear
+    # the critic reads the same transform of the policy input
+    assert torch.equal(trainer._critic_symlog[: pin.size], trainer.actor.obs_symlog)
+
+
+def test_fixed_scales_name_an_unknown_block_before_training() -> None:
+    cfg = bp.BatchedPPOConfig(**FEATURED, input_scales=(("xi_int", 0.1),))
+    with pytest.raises(ValueError, match=r"input_scales.*xi_int"):
+        bp.BatchedPPO(cfg)
+
+
+def test_symlog_bundle_round_trip_acts_like_the_torch_actor(tmp_path: Path) -> None:
+    cfg = bp.BatchedPPOConfig(
+        **FEATURED, input_scales=(("xi", 0.001),), input_symlog=("xi", "xi_rate")
+    )
+    trainer = bp.BatchedPPO(cfg)
+    trainer.iterate()
+    obs = trainer.binding.build(trainer.stepper.reset([7] * 8))
+    with torch.no_grad():
+        mean = trainer.actor(torch.from_numpy(obs.reshape(-1, obs.shape[-1])))
+    want = np.clip(mean.numpy().astype(np.float64), -1, 1).reshape(8, 5, -1)
+    pol = trainer.policy()
+    np.testing.assert_allclose(pol.act(obs), want, atol=1e-5)
+    back = load_policy(pol.save(tmp_path / "b"))
+    assert isinstance(back, TorchPolicy)
+    assert back.obs_symlog is not None
+    np.testing.assert_array_equal(back.obs_symlog, trainer.actor.obs_symlog.numpy())
+    np.testing.assert_array_equal(back.act(obs), pol.act(obs))
+
+
+def test_log_xi_reward_is_the_log_of_the_measured_consensus_error() -> None:
+    cfg = bp.BatchedPPOConfig(
+        **{**FEATURED, "input_norm": "none"},
+        reward="log_xi",
+        log_eps0=0.002,
+        reward_norm=False,
+    )
+    trainer = bp.BatchedPPO(cfg)
+    batch = trainer.collect()
+    obs = batch["obs"].numpy()
+    i = trainer.policy_input.offset("xi")
+    # the reward of step t is that of the inputs after it: those of step t + 1
+    # inside an episode (episodes of 5 steps here)
+    got = batch["reward"].numpy()[:3]
+    want = -np.log1p((obs[1:4, :, i] / 0.002) ** 2)
+    np.testing.assert_allclose(got, want, rtol=1e-5)
+
+
+def test_log_xi_reward_needs_the_xi_feature() -> None:
+    cfg = bp.BatchedPPOConfig(
+        **{**TINY, "policy_entries": ("kind", "y")},
+        reward="log_xi",
+        options=bp.dataclasses.replace(bp.DEFAULT_OPTIONS, features=("y_rate",)),
+    )
+    with pytest.raises(ValueError, match=r"BatchedPPOConfig\.reward"):
+        bp.BatchedPPO(cfg)
+
+
+def test_tv_weights_charge_each_kind_its_command_changes() -> None:
+    base = {**FEATURED, "input_norm": "none", "reward_norm": False}
+    plain = bp.BatchedPPO(bp.BatchedPPOConfig(**base))
+    tv = bp.BatchedPPO(bp.BatchedPPOConfig(**base, tv_weight_by_kind=(("quad", 2.0),)))
+    a, b = plain.collect(), tv.collect()  # same seeds: the same actions
+    np.testing.assert_array_equal(a["act"].numpy(), b["act"].numpy())
+    loss = (a["reward"] - b["reward"]).numpy().reshape(8, 8, 5)
+    kinds = [ag.kind for ag in plain.scenario.agents]
+    for j, kind in enumerate(kinds):
+        if kind == "quad":
+            assert (loss[..., j] >= 0).all()
+            assert loss[..., j].max() > 0
+        else:
+            np.testing.assert_allclose(loss[..., j], 0.0, atol=1e-6)
 
 
 def test_episodes_end_at_the_limit_and_bootstrap_there() -> None:

@@ -92,7 +92,7 @@ from masenv import scenarios
 from masenv.clients.infos import divergence_reward
 from masenv.clients.learner_view import LearnerOptions
 from masenv.simulator import metrics
-from masenv.simulator.config import Scenario
+from masenv.simulator.config import AGENT_KINDS, Scenario
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.layout import StateLayout
 from masenv.simulator.leader import reference
@@ -135,9 +135,14 @@ CRITICS: tuple[str, ...] = ("local", "central")
 #: Bench row of each critic (the bundle's kind).
 KIND_OF_CRITIC = {"local": "ppo", "central": "mappo"}
 #: Training rewards: the env's (through the learner view) or the log error.
-REWARDS: tuple[str, ...] = ("env", "log")
-#: Input normalisation: frozen after a warm-up rollout, running, or none.
-INPUT_NORMS: tuple[str, ...] = ("warmup", "running", "none")
+REWARDS: tuple[str, ...] = ("env", "log", "log_xi")
+#: Input normalisation: frozen after a warm-up rollout, running, fixed designer
+#: scales (``input_scales``), or none.
+INPUT_NORMS: tuple[str, ...] = ("warmup", "running", "fixed", "none")
+#: Largest designer input scale of ``input_norm="fixed"``.
+MAX_INPUT_SCALE = 1e6
+#: Largest per-kind TV weight of the reward.
+MAX_TV_WEIGHT = 1e3
 #: Smallest input scale (an entry that is constant in the warm-up keeps scale 1e-3:
 #: a millimetre is then one normalised unit).
 MIN_INPUT_SCALE = 1e-3
@@ -190,12 +195,35 @@ class BatchedPPOConfig:
     input_norm : str
         ``"running"`` (statistics of every rollout so far, updated after each
         update; the first rollout only sets them), ``"warmup"`` (those of the
-        first rollout, then frozen) or ``"none"``.
+        first rollout, then frozen), ``"fixed"`` (no shift; every entry of a
+        block named in ``input_scales`` divided by its scale, the others read
+        raw; the global state of a central critic keeps running statistics) or
+        ``"none"``.
+    input_scales : tuple of (str, float)
+        ``input_norm="fixed"`` only: designer divisors of named policy-input
+        blocks, e.g. ``(("xi", 0.1),)`` reads the consensus error in units of
+        10 cm (fixed, so a millimetre stays a millimetre whatever the early
+        drift of training was). Default none.
+    input_symlog : tuple of str
+        ``input_norm="fixed"`` only: blocks read through the signed logarithm
+        ``sign(z) log(1 + |z|)`` of their scaled value ``z`` (actor and critic),
+        so a block resolves one scale unit near zero and still grades errors
+        four decades larger without saturating (the untrained agents drift by
+        metres). Default none.
     reward : str
-        ``"env"`` (the learner view's reward) or ``"log"``
-        (``-log(1 + (y_j - y_r)^2 / eps0^2)``, true outputs).
+        ``"env"`` (the learner view's reward), ``"log"``
+        (``-log(1 + (y_j - y_r)^2 / eps0^2)``, true outputs) or ``"log_xi"``
+        (``-log(1 + xi_j^2 / eps0^2)``, the agent's local consensus error as it
+        measures and receives it: the learner view's ``xi`` feature, which the
+        options must compute; every agent can observe what it is rewarded
+        for, unlike the leader error of agents not pinned to the leader).
     log_eps0 : float
         ``eps0`` of the log reward (output units, m).
+    tv_weight_by_kind : tuple of (str, float)
+        Smoothness term of the reward, per agent kind: agent j of kind k loses
+        ``w_k |u_j(n) - u_j(n-1)|`` per step (``u`` the motor command, command
+        units, after the actuator inverse), so the total variation TV(u) of the
+        bench is charged where it is made; a kind not listed: 0. Default none.
     reward_norm : bool
         Divide rewards by the running std of the discounted return.
     episode_seconds : float or None
@@ -248,8 +276,11 @@ class BatchedPPOConfig:
     log_std_init: float = -1.0
     learn_std: bool = True
     input_norm: str = "running"
+    input_scales: tuple[tuple[str, float], ...] = ()
+    input_symlog: tuple[str, ...] = ()
     reward: str = "env"
     log_eps0: float = 0.01
+    tv_weight_by_kind: tuple[tuple[str, float], ...] = ()
     reward_norm: bool = True
     episode_seconds: float | None = None
     x0_std: float = BENCH_X0_STD
@@ -341,6 +372,19 @@ class BatchedPPOConfig:
             )
         if not isinstance(self.options, LearnerOptions):
             raise _fail("options", "expected LearnerOptions")
+        object.__setattr__(self, "input_scales", _input_scales(self))
+        object.__setattr__(self, "tv_weight_by_kind", _kind_weights(self))
+        symlog = self.input_symlog
+        if isinstance(symlog, (str, bytes)) or not isinstance(symlog, (tuple, list)):
+            raise _fail("input_symlog", f"a tuple of block names, got {symlog!r}")
+        symlog = tuple(symlog)
+        if not all(isinstance(n, str) for n in symlog) or len(set(symlog)) < len(
+            symlog
+        ):
+            raise _fail("input_symlog", f"distinct block names, got {symlog!r}")
+        if symlog and self.input_norm != "fixed":
+            raise _fail("input_symlog", 'only with input_norm="fixed"')
+        object.__setattr__(self, "input_symlog", symlog)
         names = self.policy_entries
         if names is not None:
             names = tuple(names)
@@ -362,7 +406,58 @@ class BatchedPPOConfig:
         out["eval_seeds"] = list(self.eval_seeds)
         if self.policy_entries is not None:
             out["policy_entries"] = list(self.policy_entries)
+        out["input_scales"] = [list(p) for p in self.input_scales]
+        out["input_symlog"] = list(self.input_symlog)
+        out["tv_weight_by_kind"] = [list(p) for p in self.tv_weight_by_kind]
         return out
+
+
+def _kind_weights(cfg: BatchedPPOConfig) -> tuple[tuple[str, float], ...]:
+    """Validated ``tv_weight_by_kind``: (agent kind, weight >= 0) pairs."""
+    value = cfg.tv_weight_by_kind
+    if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)):
+        raise _fail("tv_weight_by_kind", f"(kind, weight) pairs, got {value!r}")
+    pairs: list[tuple[str, float]] = []
+    for item in value:
+        ok = isinstance(item, (tuple, list)) and len(item) == 2
+        kind, w = tuple(item) if ok else (None, None)
+        if not (kind in AGENT_KINDS and _is_real(w) and 0 <= w <= MAX_TV_WEIGHT):
+            raise _fail(
+                "tv_weight_by_kind",
+                f"(kind, weight) pairs, kinds of {AGENT_KINDS}, weights in "
+                f"[0, {MAX_TV_WEIGHT:g}], got {item!r}",
+            )
+        pairs.append((str(kind), float(w)))
+    if len({k for k, _ in pairs}) != len(pairs):
+        raise _fail("tv_weight_by_kind", "a kind is listed twice")
+    return tuple(pairs)
+
+
+def _input_scales(cfg: BatchedPPOConfig) -> tuple[tuple[str, float], ...]:
+    """Validated ``input_scales``: (block, scale) pairs, fixed mode only."""
+    value = cfg.input_scales
+    if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)):
+        raise _fail("input_scales", f"(block, scale) pairs, got {value!r}")
+    if value and cfg.input_norm != "fixed":
+        raise _fail("input_scales", 'only with input_norm="fixed"')
+    pairs: list[tuple[str, float]] = []
+    for item in value:
+        ok = isinstance(item, (tuple, list)) and len(item) == 2
+        name, scale = tuple(item) if ok else (None, None)
+        if not (
+            isinstance(name, str)
+            and _is_real(scale)
+            and MIN_INPUT_SCALE <= scale <= MAX_INPUT_SCALE
+        ):
+            raise _fail(
+                "input_scales",
+                f"(block, scale) pairs with scales in [{MIN_INPUT_SCALE:g}, "
+                f"{MAX_INPUT_SCALE:g}], got {item!r}",
+            )
+        pairs.append((name, float(scale)))
+    if len({n for n, _ in pairs}) != len(pairs):
+        raise _fail("input_scales", "a block is listed twice")
+    return tuple(pairs)
 
 
 # ------------------------------------------------------------------ statistics
@@ -470,6 +565,37 @@ def training_scenario(cfg: BatchedPPOConfig) -> Scenario:
     return scn.replace(sim=sim)
 
 
+def _block_slice(pin: PolicyInput, name: str, field_name: str) -> slice:
+    """Entries of block ``name`` in the policy input (ValueError naming the field)."""
+    if name not in pin.entries:
+        raise _fail(field_name, f"{name!r} is not a policy-input block {pin.entries}")
+    i = pin.entries.index(name)
+    width = pin.widths[i] * (pin.max_neighbours if pin.per_neighbour[i] else 1)
+    start = pin.offset(name)
+    return slice(start, start + width)
+
+
+def _fixed_scale_vector(
+    cfg: BatchedPPOConfig, pin: PolicyInput
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-entry divisors of ``input_norm="fixed"`` (1 outside ``input_scales``)
+    and the signed-log mask (``input_symlog``).
+
+    Raises
+    ------
+    ValueError
+        For a block of ``input_scales`` or ``input_symlog`` the policy input does
+        not read.
+    """
+    scale = np.ones(pin.size)
+    for name, value in cfg.input_scales:
+        scale[_block_slice(pin, name, "input_scales")] = value
+    symlog = np.zeros(pin.size, dtype=bool)
+    for name in cfg.input_symlog:
+        symlog[_block_slice(pin, name, "input_symlog")] = True
+    return scale, symlog
+
+
 class BatchedPPO:
     """The trainer: rollouts of all copies at once, then PPO epochs.
 
@@ -500,6 +626,14 @@ class BatchedPPO:
         )
         self.binding = self.policy_input.bind(source, scn)
         self.stepper = real if stepper_factory is None else stepper_factory(real)
+        table = dict(cfg.tv_weight_by_kind)
+        self._tv_w = np.array([table.get(ag.kind, 0.0) for ag in scn.agents])
+        self._xi_col = -1
+        if cfg.reward == "log_xi":
+            cols = {e.name: e.start for e in source}
+            if "xi" not in cols:
+                raise _fail("reward", '"log_xi" needs the view\'s "xi" feature')
+            self._xi_col = cols["xi"]
         self.n_agents = n = real.n_agents
         self.action_dim = real.action_dim
         self.episode_steps = real.max_steps
@@ -522,6 +656,9 @@ class BatchedPPO:
         self.critic = torch.nn.Sequential(body, head)
         self.critic_stats = RunningStats(self.critic_dim)
         self.input_stats = RunningStats(p)
+        self._fixed_scale, symlog = _fixed_scale_vector(cfg, self.policy_input)
+        self._critic_symlog = torch.zeros(self.critic_dim, dtype=torch.bool)
+        self._critic_symlog[:p] = torch.from_numpy(symlog)
         self._critic_loc = torch.zeros(self.critic_dim)
         self._critic_scale = torch.ones(self.critic_dim)
         params = [q for q in self.actor.parameters() if q.requires_grad]
@@ -548,9 +685,12 @@ class BatchedPPO:
         worst = math.log1p((scn.sim.state_bound / cfg.log_eps0) ** 2)
         return -worst / (1.0 - cfg.gamma) if cfg.gamma < 1 else -worst
 
-    def _reward(self, env_reward: np.ndarray) -> np.ndarray:
+    def _reward(self, env_reward: np.ndarray, raw: np.ndarray) -> np.ndarray:
         if self.config.reward == "env":
             return np.asarray(env_reward, dtype=np.float64)
+        if self.config.reward == "log_xi":
+            xi = np.asarray(raw[:, :, self._xi_col], dtype=np.float64)
+            return -np.log1p((xi / self.config.log_eps0) ** 2)
         y = self.stepper.x[:, :, 0]
         err = y - self._y_ref[self._k][:, None]
         return -np.log1p((err / self.config.log_eps0) ** 2)
@@ -574,6 +714,7 @@ class BatchedPPO:
         b = cfg.num_envs
         seeds = [cfg.seed_offset + cfg.seed + i for i in range(b)]
         raw = self.stepper.reset(seeds)
+        self._u_last = np.array(self.stepper.u, dtype=np.float64)
         self._k = np.zeros(b, dtype=np.int64)
         self._limit = np.full(b, self.episode_steps, dtype=np.int64)
         if cfg.stagger:
@@ -584,17 +725,23 @@ class BatchedPPO:
 
     def _value(self, cin: np.ndarray) -> torch.Tensor:
         x = torch.from_numpy(np.ascontiguousarray(cin, dtype=np.float32))
-        z = torch.clamp((x - self._critic_loc) / self._critic_scale, -10.0, 10.0)
-        return self.critic(z).squeeze(-1)
+        return self._value_t(x)
 
     def _refresh_critic_scales(self) -> None:
-        if self.config.input_norm == "none":
+        norm = self.config.input_norm
+        if norm == "none":
             return
-        self._critic_loc = torch.as_tensor(self.critic_stats.mean, dtype=torch.float32)
-        self._critic_scale = torch.as_tensor(
-            self.critic_stats.scale(), dtype=torch.float32
-        )
-        self.actor.set_input_scales(self.input_stats.mean, self.input_stats.scale())
+        loc, scale = self.critic_stats.mean.copy(), self.critic_stats.scale()
+        if norm == "fixed":
+            p = self.policy_input.size
+            loc[:p], scale[:p] = 0.0, self._fixed_scale
+            self.actor.set_input_scales(
+                np.zeros(p), self._fixed_scale, self._critic_symlog[:p].numpy()
+            )
+        else:
+            self.actor.set_input_scales(self.input_stats.mean, self.input_stats.scale())
+        self._critic_loc = torch.as_tensor(loc, dtype=torch.float32)
+        self._critic_scale = torch.as_tensor(scale, dtype=torch.float32)
 
     # ------------------------------------------------------------ rollout
     def collect(self) -> dict[str, torch.Tensor]:
@@ -638,7 +785,11 @@ class BatchedPPO:
                 env_act = np.clip(act.numpy().reshape(cfg.num_envs, n, a), -1.0, 1.0)
                 raw, env_rew, diverged = self.stepper.step(env_act)
                 self._k += 1
-                rew = self._reward(env_rew)
+                rew = self._reward(env_rew, raw)
+                if self._tv_w.any():
+                    u_now = np.array(self.stepper.u, dtype=np.float64)
+                    rew = rew - self._tv_w * np.abs(u_now - self._u_last)
+                    self._u_last = u_now
                 diverged = np.asarray(diverged, dtype=bool)
                 if diverged.any():
                     rew[diverged] = self._penalty
@@ -657,6 +808,7 @@ class BatchedPPO:
                 if ended.any():
                     idx = np.flatnonzero(ended)
                     raw = self.stepper.reset(None, idx.tolist())
+                    self._u_last[idx] = np.asarray(self.stepper.u)[idx]
                     self._k[idx] = 0
                     self._limit[idx] = self.episode_steps
                     pin = self.binding.build(raw)
@@ -692,7 +844,8 @@ class BatchedPPO:
         self._refresh_critic_scales()
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
-        """PPO epochs on one rollout; returns mean losses."""
+        """PPO epochs on one rollout; returns mean losses, the approximate KL
+        divergence from the rollout policy and the clipped fraction."""
         cfg = self.config
         adv, target = gae(
             batch["reward"],
@@ -707,7 +860,13 @@ class BatchedPPO:
         adv_f, target_f = adv.reshape(-1), target.reshape(-1)
         total = adv_f.shape[0]
         size = max(1, total // cfg.minibatches)
-        log: dict[str, float] = {"policy": 0.0, "value": 0.0, "caps": 0.0}
+        log: dict[str, float] = {
+            "policy": 0.0,
+            "value": 0.0,
+            "caps": 0.0,
+            "kl": 0.0,
+            "clip_fraction": 0.0,
+        }
         count = 0
         for _ in range(cfg.epochs):
             perm = torch.randperm(total, generator=self.gen)
@@ -740,6 +899,11 @@ class BatchedPPO:
                 log["policy"] += pl.item()
                 log["value"] += vl.item()
                 log["caps"] += caps.item()
+                with torch.no_grad():
+                    log_ratio = logp - flat["logp"][idx]
+                    log["kl"] += float(((log_ratio.exp() - 1) - log_ratio).mean())
+                    clipped = (log_ratio.exp() - 1).abs() > cfg.clip_range
+                    log["clip_fraction"] += float(clipped.float().mean())
                 count += 1
         if cfg.input_norm == "running":
             self.input_stats.update(flat["obs"].numpy())
@@ -749,8 +913,9 @@ class BatchedPPO:
         return {k: v / max(count, 1) for k, v in log.items()}
 
     def _value_t(self, cin: torch.Tensor) -> torch.Tensor:
-        z = torch.clamp((cin - self._critic_loc) / self._critic_scale, -10.0, 10.0)
-        return self.critic(z).squeeze(-1)
+        z = (cin - self._critic_loc) / self._critic_scale
+        z = torch.where(self._critic_symlog, torch.sign(z) * torch.log1p(z.abs()), z)
+        return self.critic(torch.clamp(z, -10.0, 10.0)).squeeze(-1)
 
     def iterate(self) -> dict[str, float]:
         """One rollout and its update."""
