@@ -351,7 +351,8 @@ class TorchPolicy:
     def mean(self, obs: np.ndarray) -> np.ndarray:
         """Unclipped mean actions (M, A) of flat policy inputs (M, P)."""
         z = (obs - self.obs_loc) / self.obs_scale
-        z = np.where(self.obs_symlog, np.sign(z) * np.log1p(np.abs(z)), z)
+        flags = np.asarray(self.obs_symlog, dtype=bool)
+        z = np.where(flags, np.sign(z) * np.log1p(np.abs(z)), z)
         z = np.clip(z, -self.clip_obs, self.clip_obs)
         for w, b in self.layers[:-1]:
             z = _activation_np(self.activation, z @ w.T + b)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from pathlib import Path
 from typing import Any
@@ -226,7 +227,7 @@ def test_log_xi_reward_needs_the_xi_feature() -> None:
     cfg = bp.BatchedPPOConfig(
         **{**TINY, "policy_entries": ("kind", "y")},
         reward="log_xi",
-        options=bp.dataclasses.replace(bp.DEFAULT_OPTIONS, features=("y_rate",)),
+        options=dataclasses.replace(bp.DEFAULT_OPTIONS, features=("y_rate",)),
     )
     with pytest.raises(ValueError, match=r"BatchedPPOConfig\.reward"):
         bp.BatchedPPO(cfg)
