@@ -182,15 +182,16 @@ class Learner:
 LEARNERS: dict[str, Learner] = {
     learner.kind: learner
     for learner in (
-        # PPO from scratch, one shared network (IPPO-style); also the RLlib kind
+        # PPO from scratch, one shared network (IPPO-style); also the RLlib kind.
+        # The batched torch trainer first: ``masenv train ppo`` runs its recipe
         Learner(
             kind="ppo",
             command="ppo",
             family="scratch",
             loaders=(
+                ("torch", TORCH_LOADER),
                 ("sb3", SB3_LOADER),
                 ("rllib", RLLIB_LOADER),
-                ("torch", TORCH_LOADER),
             ),
         ),
         # PPO residual on ATCBAIC/PID: gamma 0.995 (4 s) because the residual acts

@@ -27,6 +27,7 @@ TINY: dict[str, Any] = {
     "total_steps": 1,
     "hidden": (16,),
     "critic_hidden": (16,),
+    "stagger": False,
 }
 
 
@@ -119,8 +120,6 @@ def test_running_stats_equal_the_moments_of_all_batches() -> None:
         ("episode_seconds", -1.0),
         ("learn_std", 1),
         ("scenario", "nope"),
-        ("input_scales", (("xi", 0.1),)),  # needs input_norm="fixed"
-        ("input_symlog", ("xi",)),  # needs input_norm="fixed"
         ("tv_weight_by_kind", (("boat", 1.0),)),
         ("tv_weight_by_kind", (("ugv", -1.0),)),
         ("tv_weight_by_kind", (("ugv", 1.0), ("ugv", 2.0))),

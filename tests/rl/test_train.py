@@ -131,7 +131,8 @@ def test_same_seed_same_model(tmp_path) -> None:
 
 def test_cli_train_ppo_from_scratch(tmp_path, capsys) -> None:
     out = tmp_path / "cli"
-    args = ["train", "ppo", "--scenario", "default", "--timesteps", "600"]
+    args = ["train", "ppo", "--engine", "sb3", "--scenario", "default"]
+    args += ["--timesteps", "600"]
     args += ["--seed", "3", "--n-envs", "2", "--horizon", "0.6", "--out", str(out)]
     args += ["--no-progress", "--set", "ppo.n_steps=32", "--set", "ppo.batch_size=64"]
     args += ["--set", "eval_horizon=0.6", "--set", "eval_freq=0"]
@@ -149,7 +150,7 @@ def test_cli_train_ppo_from_scratch(tmp_path, capsys) -> None:
     assert manifest["kind"] == "train"
     assert {"config.json", "eval.csv", "result.json"} <= set(manifest["files"])
     assert [p.name for p in tmp_path.iterdir()] == ["cli"]
-    assert cli_main(["train", "ppo", "--set", "ppo.no_such=1"]) == 2
+    assert cli_main(["train", "ppo", "--engine", "sb3", "--set", "ppo.no_such=1"]) == 2
     assert "unknown config field" in capsys.readouterr().err
 
 
@@ -170,7 +171,7 @@ def test_a_refused_run_leaves_its_out_untouched(tmp_path, capsys) -> None:
     (out / "config.json").write_text('{"kind": "earlier"}')
     (out / "policy" / "policy.json").write_text("{}")
     before = _files(out)
-    args = ["train", "ppo", "--out", str(out), "--no-progress"]
+    args = ["train", "ppo", "--engine", "sb3", "--out", str(out), "--no-progress"]
     assert cli_main([*args, "--set", "env.command_scale=100"]) == 2
     assert "command scales" in capsys.readouterr().err
     assert _files(out) == before
@@ -191,7 +192,8 @@ def test_a_foreign_out_is_refused_before_any_work(
     (mine / "config.json").write_text("my own")
     (mine / "logs" / "progress.csv").write_text("my own")
     before = _files(mine)
-    assert cli_main(["train", "ppo", "--out", str(mine), "--no-progress"]) == 2
+    argv = ["train", "ppo", "--engine", "sb3", "--out", str(mine), "--no-progress"]
+    assert cli_main(argv) == 2
     assert "no masenv run wrote" in capsys.readouterr().err
     assert _files(mine) == before
 

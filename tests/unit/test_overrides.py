@@ -101,7 +101,7 @@ def test_every_command_refuses_python_booleans(
     argvs = [
         ["bench", *given],
         ["sweep", "--engine", "local", *given],
-        ["train", "ppo", "--set", f"tensorboard={text}"],
+        ["train", "ppo", "--engine", "sb3", "--set", f"tensorboard={text}"],
     ]
     for argv in argvs:
         out = tmp_path / argv[0]
@@ -143,7 +143,7 @@ MALFORMED = [
 COMMANDS = [
     (["bench", "--controllers", "pid"], "pid.kp"),
     (["sweep", "--engine", "local", "--dry-run", "--controllers", "pid"], "pid.kp"),
-    (["train", "ppo"], "ppo.gamma"),
+    (["train", "ppo", "--engine", "sb3"], "ppo.gamma"),
 ]
 
 

@@ -58,9 +58,11 @@ def cli(args: Any) -> int:
     """``masenv train ppo|mappo --engine torch``: this trainer from the train flags.
 
     ``ppo`` trains IPPO (local critic), ``mappo`` the centralised critic; the
-    flags ``--scenario``, ``--timesteps`` (agent-steps), ``--n-envs``, ``--seed``
-    and ``--out`` map to :class:`BatchedPPOConfig`, and ``--set FIELD=VALUE`` sets
-    any other field (the one ``--set`` grammar). ``--out`` is checked first.
+    flags ``--scenario``, ``--timesteps`` (agent-steps), ``--n-envs``, ``--seed``,
+    ``--horizon`` (training episode length) and ``--out`` map to
+    :class:`BatchedPPOConfig` (whose defaults are the shipped recipe), and
+    ``--set FIELD=VALUE`` sets any other field (the one ``--set`` grammar).
+    ``--out`` is checked first.
     """
 
     from train.common.outputs import check_target
@@ -73,6 +75,7 @@ def cli(args: Any) -> int:
         ("total_steps", args.timesteps),
         ("num_envs", args.n_envs),
         ("seed", args.seed),
+        ("episode_seconds", getattr(args, "horizon", None)),
     ):
         if flag is not None:
             kw[name] = flag

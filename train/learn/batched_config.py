@@ -29,32 +29,62 @@ __all__ = [
     "KIND_OF_CRITIC",
     "MIN_INPUT_SCALE",
     "POLICY_ENTRIES",
+    "RECIPE_FEATURES",
+    "RECIPE_INPUT_SCALES",
+    "RECIPE_SYMLOG",
+    "RECIPE_TV_WEIGHTS",
     "REWARDS",
     "VAR_EPS",
     "BatchedPPOConfig",
     "config_error",
+    "selection_score",
 ]
 
-#: Policy-input blocks by default: relative signals only (consensus error and
-#: rates, own last command, pinning weight, leader velocity, agent kind), the
-#: blocks of the shipped ``default/ppo`` model. Absolute outputs (``y``,
-#: ``y_ref``, the neighbours' ``y``) drift with the leader over an episode, so a
-#: policy keyed on them meets inputs late in the episode it never saw early on.
-POLICY_ENTRIES: tuple[str, ...] = (
-    "u_prev",
-    "leader_weight",
-    "yd_ref",
-    "kind",
+#: Learner-view features of the recipe: the linear ``ars`` row's (consensus
+#: error, its rate and clipped integral, own rate and acceleration, the received
+#: consensus velocity and its rate, the previous command).
+RECIPE_FEATURES: tuple[str, ...] = (
     "xi",
     "xi_rate",
+    "xi_int",
     "y_rate",
-    "nb_rate",
+    "y_acc",
+    "v_star",
+    "a_star",
+    "u_d_prev",
 )
-#: The learner view by default: ``masenv train``'s preset plus the identified
-#: actuator inverse and the local consensus-error reward of the shipped
-#: ``default/ppo`` model (reward scale 0.1, xi weight 1).
+#: Policy-input blocks by default: relative signals only (the recipe's features,
+#: pinning weight, leader velocity, agent kind). Absolute outputs (``y``,
+#: ``y_ref``, the neighbours' ``y``) drift with the leader over an episode, so a
+#: policy keyed on them meets inputs late in the episode it never saw early on.
+POLICY_ENTRIES: tuple[str, ...] = ("kind", "leader_weight", "yd_ref", *RECIPE_FEATURES)
+#: The learner view by default: ``masenv train``'s preset (command scale 2,
+#: ATCBAIC's inverse dead band) with the recipe's features and the identified
+#: actuator inverse; the env-reward terms (reward scale 0.1, xi weight 1) serve
+#: ``reward="env"`` only.
 DEFAULT_OPTIONS = dataclasses.replace(
-    LEARNER_PRESET, reward_scale=0.1, xi_weight=1.0, actuator_inverse=True
+    LEARNER_PRESET,
+    features=RECIPE_FEATURES,
+    reward_scale=0.1,
+    xi_weight=1.0,
+    actuator_inverse=True,
+)
+#: Fixed input scales of the recipe (``input_norm="fixed"``): the consensus error
+#: and its integral in millimetres (mm s), its rate in cm/s; the other blocks raw
+#: (rates in m/s, the command in command units, the one-hot).
+RECIPE_INPUT_SCALES: tuple[tuple[str, float], ...] = (
+    ("xi", 0.001),
+    ("xi_int", 0.001),
+    ("xi_rate", 0.01),
+)
+#: Blocks the recipe reads through the signed logarithm (millimetres to metres).
+RECIPE_SYMLOG: tuple[str, ...] = ("xi", "xi_int", "xi_rate")
+#: TV weights of the recipe's reward per agent kind (the quadrotors' commands
+#: act on the fastest dynamics and have the smallest TV budget).
+RECIPE_TV_WEIGHTS: tuple[tuple[str, float], ...] = (
+    ("ugv", 1.0),
+    ("wmr", 1.0),
+    ("quad", 5.0),
 )
 #: Critic inputs: the agent's policy input (IPPO) or it and the global state (MAPPO).
 CRITICS: tuple[str, ...] = ("local", "central")
@@ -127,16 +157,16 @@ class BatchedPPOConfig:
         raw; the global state of a central critic keeps running statistics) or
         ``"none"``.
     input_scales : tuple of (str, float)
-        ``input_norm="fixed"`` only: designer divisors of named policy-input
+        Read by ``input_norm="fixed"`` only: designer divisors of named policy-input
         blocks, e.g. ``(("xi", 0.1),)`` reads the consensus error in units of
         10 cm (fixed, so a millimetre stays a millimetre whatever the early
-        drift of training was). Default none.
+        drift of training was). Default :data:`RECIPE_INPUT_SCALES`.
     input_symlog : tuple of str
-        ``input_norm="fixed"`` only: blocks read through the signed logarithm
+        Read by ``input_norm="fixed"`` only: blocks read through the signed logarithm
         ``sign(z) log(1 + |z|)`` of their scaled value ``z`` (actor and critic),
         so a block resolves one scale unit near zero and still grades errors
         four decades larger without saturating (the untrained agents drift by
-        metres). Default none.
+        metres). Default :data:`RECIPE_SYMLOG`.
     reward : str
         ``"env"`` (the learner view's reward), ``"log"``
         (``-log(1 + (y_j - y_r)^2 / eps0^2)``, true outputs) or ``"log_xi"``
@@ -150,7 +180,8 @@ class BatchedPPOConfig:
         Smoothness term of the reward, per agent kind: agent j of kind k loses
         ``w_k |u_j(n) - u_j(n-1)|`` per step (``u`` the motor command, command
         units, after the actuator inverse), so the total variation TV(u) of the
-        bench is charged where it is made; a kind not listed: 0. Default none.
+        bench is charged where it is made; a kind not listed: 0. Default
+        :data:`RECIPE_TV_WEIGHTS`.
     reward_norm : bool
         Divide rewards by the running std of the discounted return.
     episode_seconds : float or None
@@ -177,6 +208,15 @@ class BatchedPPOConfig:
         Validation horizon (s); RMS over its second half (the bench's window).
     eval_every : int
         Validate every this many iterations (0: only before and after training).
+    select_reference : tuple of (float, float)
+        Model selection against a reference row: one (RMS in m, TV(u)) pair per
+        agent of the scenario. Given, the selected policy is the validation with
+        the lowest score ``max_j max(RMS_j / RMS_ref_j, TV_j / (f TV_ref_j))``
+        (``f = select_tv_factor``; a validation with a diverged seed scores
+        infinity): the target "RMS at or below the reference, TV within f times
+        it" met when the score is at most 1. Default none: the lowest mean RMS.
+    select_tv_factor : float
+        ``f`` of ``select_reference``.
     policy_entries : tuple of str or None
         Observation blocks of the policy input; None: every block of the view
         but ``time`` (:func:`agents.policy_input.default_entries`).
@@ -187,9 +227,9 @@ class BatchedPPOConfig:
 
     scenario: str = "default"
     critic: str = "local"
-    num_envs: int = 256
-    n_steps: int = 32
-    total_steps: int = 20_000_000
+    num_envs: int = 64
+    n_steps: int = 128
+    total_steps: int = 10_000_000
     epochs: int = 10
     minibatches: int = 20
     learning_rate: float = 1e-3
@@ -202,27 +242,29 @@ class BatchedPPOConfig:
     hidden: tuple[int, ...] = (64, 64)
     critic_hidden: tuple[int, ...] = (64, 64)
     activation: str = "tanh"
-    log_std_init: float = -1.0
+    log_std_init: float = -2.0
     learn_std: bool = True
-    input_norm: str = "running"
-    input_scales: tuple[tuple[str, float], ...] = ()
-    input_symlog: tuple[str, ...] = ()
-    reward: str = "env"
-    log_eps0: float = 0.01
-    tv_weight_by_kind: tuple[tuple[str, float], ...] = ()
+    input_norm: str = "fixed"
+    input_scales: tuple[tuple[str, float], ...] = RECIPE_INPUT_SCALES
+    input_symlog: tuple[str, ...] = RECIPE_SYMLOG
+    reward: str = "log_xi"
+    log_eps0: float = 0.002
+    tv_weight_by_kind: tuple[tuple[str, float], ...] = RECIPE_TV_WEIGHTS
     reward_norm: bool = True
-    episode_seconds: float | None = None
+    episode_seconds: float | None = 20.0
     x0_std: float = BENCH_X0_STD
-    stagger: bool = False
+    stagger: bool = True
     mask_seconds: float = 0.0
-    caps_temporal: float = 0.0
+    caps_temporal: float = 5.0
     max_neighbours: int = DEFAULT_MAX_NEIGHBOURS
     threads: int = 1
     seed: int = 0
     seed_offset: int = 1000
     eval_seeds: tuple[int, ...] = (100, 101, 102, 103, 104)
     eval_seconds: float = 40.0
-    eval_every: int = 0
+    eval_every: int = 10
+    select_reference: tuple[tuple[float, float], ...] = ()
+    select_tv_factor: float = 1.5
     policy_entries: tuple[str, ...] | None = POLICY_ENTRIES
     options: LearnerOptions = field(default_factory=lambda: DEFAULT_OPTIONS)
 
@@ -307,6 +349,7 @@ class BatchedPPOConfig:
             raise config_error("options", "expected LearnerOptions")
         object.__setattr__(self, "input_scales", _input_scales(self))
         object.__setattr__(self, "tv_weight_by_kind", _kind_weights(self))
+        object.__setattr__(self, "select_reference", _reference(self))
         symlog = self.input_symlog
         if isinstance(symlog, (str, bytes)) or not isinstance(symlog, (tuple, list)):
             raise config_error(
@@ -317,8 +360,6 @@ class BatchedPPOConfig:
             symlog
         ):
             raise config_error("input_symlog", f"distinct block names, got {symlog!r}")
-        if symlog and self.input_norm != "fixed":
-            raise config_error("input_symlog", 'only with input_norm="fixed"')
         object.__setattr__(self, "input_symlog", symlog)
         names = self.policy_entries
         if names is not None:
@@ -344,6 +385,7 @@ class BatchedPPOConfig:
         out["input_scales"] = [list(p) for p in self.input_scales]
         out["input_symlog"] = list(self.input_symlog)
         out["tv_weight_by_kind"] = [list(p) for p in self.tv_weight_by_kind]
+        out["select_reference"] = [list(p) for p in self.select_reference]
         return out
 
 
@@ -369,13 +411,53 @@ def _kind_weights(cfg: BatchedPPOConfig) -> tuple[tuple[str, float], ...]:
     return tuple(pairs)
 
 
+def _reference(cfg: BatchedPPOConfig) -> tuple[tuple[float, float], ...]:
+    """Validated ``select_reference``: one (RMS > 0, TV > 0) pair per agent."""
+    value = cfg.select_reference
+    f = cfg.select_tv_factor
+    if not (_is_real(f) and f > 0):
+        raise config_error("select_tv_factor", f"a number > 0, got {f!r}")
+    if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)):
+        raise config_error("select_reference", f"(rms, tv) pairs, got {value!r}")
+    pairs: list[tuple[float, float]] = []
+    for item in value:
+        ok = isinstance(item, (tuple, list)) and len(item) == 2
+        pair: tuple[Any, ...] = tuple(item) if ok else (None, None)
+        if not all(_is_real(v) and v > 0 for v in pair):
+            raise config_error(
+                "select_reference", f"(rms, tv) pairs of numbers > 0, got {item!r}"
+            )
+        pairs.append((float(pair[0]), float(pair[1])))
+    n = len(scenarios.resolve(cfg.scenario).agents)
+    if pairs and len(pairs) != n:
+        raise config_error(
+            "select_reference", f"one pair per agent ({n}), got {len(pairs)}"
+        )
+    return tuple(pairs)
+
+
+def selection_score(cfg: BatchedPPOConfig, res: dict[str, Any]) -> float:
+    """The selection score of a validation result (lower is better): the mean
+    RMS, or against ``select_reference`` the worst ratio (its docstring)."""
+    if res["diverged"]:
+        return math.inf
+    if not cfg.select_reference:
+        rms = float(res["rms_mean"])
+        return rms if math.isfinite(rms) else math.inf
+    ratios = []
+    for (ref_rms, ref_tv), rms, tv in zip(
+        cfg.select_reference, res["rms"], res["u_tv"], strict=True
+    ):
+        ratios += [rms / ref_rms, tv / (cfg.select_tv_factor * ref_tv)]
+    worst = max(ratios)
+    return worst if math.isfinite(worst) else math.inf
+
+
 def _input_scales(cfg: BatchedPPOConfig) -> tuple[tuple[str, float], ...]:
     """Validated ``input_scales``: (block, scale) pairs, fixed mode only."""
     value = cfg.input_scales
     if isinstance(value, (str, bytes)) or not isinstance(value, (tuple, list)):
         raise config_error("input_scales", f"(block, scale) pairs, got {value!r}")
-    if value and cfg.input_norm != "fixed":
-        raise config_error("input_scales", 'only with input_norm="fixed"')
     pairs: list[tuple[str, float]] = []
     for item in value:
         ok = isinstance(item, (tuple, list)) and len(item) == 2

@@ -103,6 +103,7 @@ from train.learn.batched_config import (
     REWARDS,
     VAR_EPS,
     BatchedPPOConfig,
+    selection_score,
 )
 from train.learn.batched_config import config_error as _fail
 from train.learn.halves import Halves
@@ -618,8 +619,10 @@ def train(
     """Train for ``config.total_steps`` agent-steps; select on the validation seeds.
 
     The policy is validated before the first update, every ``eval_every``
-    iterations and after the last; the one with the lowest finite mean RMS is
-    ``best`` (saved to ``out/best`` with ``out/last``, if ``out`` is given).
+    iterations and after the last; the one with the lowest finite
+    :func:`~train.learn.batched_config.selection_score` (by default the mean RMS;
+    a validation with a diverged seed is never selected) is ``best`` (saved to
+    ``out/best`` with ``out/last``, if ``out`` is given).
     """
     cfg = config
     start = time.perf_counter()
@@ -641,9 +644,9 @@ def train(
                 f"agent-steps {trainer.agent_steps}: validation RMS "
                 f"{res['rms_mean']:.4g} ({res['diverged']} diverged)"
             )
-        rms = res["rms_mean"]
-        if math.isfinite(rms) and (best is None or rms < best[0]):
-            best = (rms, pol)
+        res["score"] = score = selection_score(cfg, res)
+        if math.isfinite(score) and (best is None or score < best[0]):
+            best = (score, pol)
 
     check()
     for k in range(1, n_iter + 1):
