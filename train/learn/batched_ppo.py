@@ -127,6 +127,10 @@ __all__ = [
 ]
 
 
+#: Validation log of a run with an output directory (one entry per validation).
+HISTORY_FILE = "history.json"
+
+
 # ------------------------------------------------------------------ statistics
 class RunningStats:
     """Running mean and variance of vectors (parallel merge of batch moments)."""
@@ -622,7 +626,8 @@ def train(
     iterations and after the last; the one with the lowest finite
     :func:`~train.learn.batched_config.selection_score` (by default the mean RMS;
     a validation with a diverged seed is never selected) is ``best`` (saved to
-    ``out/best`` with ``out/last``, if ``out`` is given).
+    ``out/best`` with ``out/last``, and every validation to ``out/history.json``,
+    if ``out`` is given).
     """
     cfg = config
     start = time.perf_counter()
@@ -660,9 +665,12 @@ def train(
     chosen = last if best is None else best[1]
     chosen.info.update(info)
     if out is not None:
+        import json
+
         root = Path(out)
         last.save(root / "last")
         chosen.save(root / "best")
+        (root / HISTORY_FILE).write_text(json.dumps(history, indent=1) + "\n")
     return TrainResult(
         policy=last,
         best=chosen,
