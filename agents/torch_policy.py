@@ -309,6 +309,7 @@ class TorchPolicy:
         if flags.shape != (p,) or flags.dtype != np.bool_:
             raise ValueError(f"{o}.obs_symlog: expected booleans of shape ({p},)")
         self.obs_symlog = flags
+        recorded_period(self.train_config)  # a bad period is refused at load
         c = self.clip_obs
         if isinstance(c, bool) or not isinstance(c, (int, float)) or not c > 0:
             raise ValueError(f"{o}.clip_obs: a number > 0, got {c!r}")

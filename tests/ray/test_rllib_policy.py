@@ -104,11 +104,14 @@ def test_modules_keep_separate_statistics() -> None:
 
 # ----------------------------------------------------------------- load_policy
 def test_load_policy_dispatches_sb3_bundles() -> None:
-    path = bundles.policy_path("default", "ppo")
+    path = bundles.policy_path("default", "ppo-residual")
     assert bundle_engine(path) == "sb3"
     pol = load_policy(path)
     assert isinstance(pol, LearnedPolicy)
-    assert pol.kind == "ppo"
+    assert pol.kind == "ppo-residual"
+    shipped = bundles.policy_path("default", "ppo")  # the batched trainer's bundle
+    assert bundle_engine(shipped) == "torch"
+    assert load_policy(shipped).kind == "ppo"
 
 
 def test_load_policy_refuses_what_is_not_a_bundle(tmp_path: Path) -> None:

@@ -210,6 +210,7 @@ def test_log_xi_reward_is_the_log_of_the_measured_consensus_error() -> None:
         reward="log_xi",
         log_eps0=0.002,
         reward_norm=False,
+        tv_weight_by_kind=(),
     )
     trainer = bp.BatchedPPO(cfg)
     batch = trainer.collect()
@@ -234,7 +235,7 @@ def test_log_xi_reward_needs_the_xi_feature() -> None:
 
 def test_tv_weights_charge_each_kind_its_command_changes() -> None:
     base = {**FEATURED, "input_norm": "none", "reward_norm": False}
-    plain = bp.BatchedPPO(bp.BatchedPPOConfig(**base))
+    plain = bp.BatchedPPO(bp.BatchedPPOConfig(**base, tv_weight_by_kind=()))
     tv = bp.BatchedPPO(bp.BatchedPPOConfig(**base, tv_weight_by_kind=(("quad", 2.0),)))
     a, b = plain.collect(), tv.collect()  # same seeds: the same actions
     np.testing.assert_array_equal(a["act"].numpy(), b["act"].numpy())
@@ -342,28 +343,26 @@ def test_batched_speed_cases_are_registered_and_run() -> None:
     assert loop.trainer.iterations == 2
 
 
-#: Learning check: budget (agent-steps), and the factor by which the validation
-#: RMS of the deterministic actor must fall from the untrained one's. Measured on
-#: the dev box: 0.724 -> 0.419 m (x 0.58) at 225k agent-steps (with the warm-up
-#: rollout); 64 copies x 32 steps at the same budget did not learn (0.72 -> 0.86).
-LEARN_STEPS = 205_000
-LEARN_FACTOR = 0.7
+#: Learning check of the shipped recipe (the trainer's defaults, without the CAPS
+#: term, which slows the first metres): budget (agent-steps) and the factor by
+#: which the validation RMS of the deterministic actor must fall from the
+#: untrained one's on ``default`` (5 agents, 40 s, window [20, 40] s). Measured on
+#: the dev box (seed 7, seeds 100-101): 3.22 -> 0.267 m (x 0.083) at 2.05M
+#: agent-steps (71 s at load 5); at 1.06M the same run was still in the early
+#: drift (10.3 m): the budget is the smaller of the two measured, and the factor
+#: leaves a margin of 3 on the measured one.
+LEARN_STEPS = 2_000_000
+LEARN_FACTOR = 0.25
 
 
 @pytest.mark.slow
 def test_training_lowers_validation_rms_by_a_factor() -> None:
     cfg = bp.BatchedPPOConfig(
-        scenario="nominal",
-        num_envs=8,
-        n_steps=256,
+        scenario="default",
         total_steps=LEARN_STEPS,
-        episode_seconds=5.0,
-        learning_rate=1e-3,
-        gamma=0.97,
-        epochs=10,
-        minibatches=20,
-        eval_seconds=5.0,
+        caps_temporal=0.0,
         eval_seeds=(100, 101),
+        eval_every=0,
         seed=7,
     )
     res = bp.train(cfg)

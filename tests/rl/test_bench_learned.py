@@ -7,6 +7,7 @@ import pytest
 from conftest import paper_types_scenario
 
 from agents import LearnedPolicy, rollout_learned
+from agents.policies import load_policy
 from train.bench import bundles, pipeline
 from train.bench import cli as bench_cli
 from train.bench import settings as bench_settings
@@ -63,15 +64,19 @@ def test_policy_argument_is_routed_by_kind() -> None:
 def test_shipped_default_models_run_with_another_agent_count(kind: str) -> None:
     """Regression: the default model on an 8-agent scenario failed after the warm-up
     with a broadcast error; the policy input no longer depends on N."""
-    policy = LearnedPolicy.load(bundles.policy_path("default", kind))
+    policy = load_policy(bundles.policy_path("default", kind))  # torch or SB3
     assert "agent_id" not in policy.policy_input.entries
     scn = paper_types_scenario(8, fan_in=2)
     horizon = 10.2 if kind == "ppo-residual" else 0.4
     ro = rollout_learned(policy, scn, [0], horizon=horizon)
     assert ro.y.shape == (1, round(horizon / 2e-3) + 1, 8)
     assert np.isfinite(ro.y).all()
-    with pytest.raises(ValueError, match="in-neighbours"):
-        rollout_learned(policy, paper_types_scenario(6, fan_in=5), [0], horizon=10.2)
+    wide = paper_types_scenario(6, fan_in=5)
+    if any(policy.policy_input.per_neighbour):  # reads 4 neighbour slots
+        with pytest.raises(ValueError, match="in-neighbours"):
+            rollout_learned(policy, wide, [0], horizon=10.2)
+    else:  # aggregates only (xi, v_star): any in-degree
+        assert np.isfinite(rollout_learned(policy, wide, [0], horizon=0.4).y).all()
 
 
 def _no_simulation(*args, **kwargs):
@@ -87,10 +92,10 @@ def test_a_bundle_that_cannot_face_the_scenario_is_refused_before_any_row(
     monkeypatch.setattr("train.bench.execute.run_task", _no_simulation)
     cfg = bench_settings.BenchConfig(
         scenario=paper_types_scenario(6, fan_in=5),
-        controllers=("pid", "ppo"),
+        controllers=("pid", "ppo-residual"),
         seeds=(100,),
         horizon=1.0,
-        policies={"ppo": str(bundles.policy_path("default", "ppo"))},
+        policies={"ppo-residual": str(bundles.policy_path("default", "ppo-residual"))},
         progress=False,
         figures=False,
     )
@@ -119,8 +124,8 @@ def test_non_finite_network_weights_are_refused_at_load(tmp_path) -> None:
 
     import torch
 
-    bundle = tmp_path / "ppo"
-    shutil.copytree(bundles.policy_path("default", "ppo"), bundle)
+    bundle = tmp_path / "ppo-residual"  # an SB3 bundle (ppo is a torch one)
+    shutil.copytree(bundles.policy_path("default", "ppo-residual"), bundle)
     policy = LearnedPolicy.load(bundle)
     with torch.no_grad():
         next(policy.model.policy.parameters()).view(-1)[0] = float("nan")

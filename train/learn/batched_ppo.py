@@ -194,9 +194,11 @@ def _fixed_scale_vector(
         not read.
     """
     scale = np.ones(pin.size)
+    symlog = np.zeros(pin.size, dtype=bool)
+    if cfg.input_norm != "fixed":  # the fields are read by the fixed mode only
+        return scale, symlog
     for name, value in cfg.input_scales:
         scale[_block_slice(pin, name, "input_scales")] = value
-    symlog = np.zeros(pin.size, dtype=bool)
     for name in cfg.input_symlog:
         symlog[_block_slice(pin, name, "input_symlog")] = True
     return scale, symlog
