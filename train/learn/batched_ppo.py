@@ -9,8 +9,8 @@ agents each, so ``T B N`` agent-steps)::
 The actor (:class:`agents.torch_policy.GaussianActor`) acts for every agent of
 every copy in one call; agents are told apart by the ``kind`` one-hot of the policy
 input (parameter sharing with agent-kind conditioning). By default the input
-holds relative signals only (:data:`POLICY_ENTRIES`) and the view applies the
-identified actuator inverse and a local consensus-error reward
+holds relative signals only (:data:`POLICY_ENTRIES`: the linear ``ars`` row's
+features) and the view applies the identified actuator inverse
 (:data:`DEFAULT_OPTIONS`): with the absolute outputs in the input and the raw
 reward, this trainer made validation RMS *worse* (1.27 -> 5.7 m on ``nominal``
 in 430k agent-steps, at 4 epochs of 2 minibatches). The critic is an MLP on
@@ -43,21 +43,25 @@ would add per-call overhead and a second copy of every batch, for a loss of ten
 lines. The advantage recursion is tested against TorchRL's functional
 ``generalized_advantage_estimate`` and the loss against a hand computation.
 
-Recipe options (each a field of :class:`BatchedPPOConfig`, default off unless
-stated): the reward ``-log(1 + eps^2 / eps0^2)`` (``reward="log"``; the shift by
+Recipe options (each a field of :class:`BatchedPPOConfig`; the defaults are the
+shipped recipe, :mod:`train.learn.batched_config`, its ablation in ``docs/rl.md``):
+the reward ``-log(1 + eps^2 / eps0^2)`` of the leader error (``reward="log"``) or
+of the measured consensus error xi (``"log_xi"``, the default; the shift by
 ``log eps0^2`` makes it 0 at zero error and keeps a gradient of order
-``1 / eps0`` down to ``eps ~ eps0``), fixed input scales from a warm-up rollout
-(``input_norm="warmup"``) or running ones (the default), a fixed exploration std
-(``learn_std=False``), desynchronised episode ends (``stagger``: the first
-episode of copy b ends after a uniform random number of steps, so the batch covers
-every phase of the episode at every iteration), the transient masked from the
-policy loss (``mask_seconds``), gamma and the CAPS weight.
+``1 / eps0`` down to ``eps ~ eps0``), a per-kind TV term of the reward
+(``tv_weight_by_kind``), input scales that are fixed designer constants with
+signed-log blocks (``input_norm="fixed"``, the default), from a warm-up rollout
+(``"warmup"``) or running, a fixed exploration std (``learn_std=False``),
+desynchronised episode ends (``stagger``: the first episode of copy b ends after
+a uniform random number of steps, so the batch covers every phase of the episode
+at every iteration), the transient masked from the policy loss
+(``mask_seconds``), gamma and the CAPS weight.
 
-Batch shape: learning is shown (tests) at 8 copies x 256 steps per rollout, 10
-epochs of 20 minibatches (the SB3 pipeline's shape): validation RMS 0.724 -> 0.419 m
-on ``nominal`` in 225k agent-steps. At 64 copies x 32 steps (synchronised short
-rollouts: every batch is one phase of the episode) the same budget did not learn
-(0.72 -> 0.86 m); the throughput defaults (256 x 32) are not yet shown to learn.
+Batch shape: the recipe's 64 copies x 128 steps per rollout, 10 epochs of 20
+minibatches, learns on ``default`` (3.22 -> 0.27 m in 2M agent-steps without the
+CAPS term, the learning test). At 64 copies x 32 steps with the earlier defaults
+(synchronised short rollouts: every batch is one phase of the episode) 225k
+agent-steps did not learn on ``nominal`` (0.72 -> 0.86 m).
 
 Seeds: copy b is seeded with ``seed_offset + seed + b`` once (later episodes
 continue its stream); validation uses ``eval_seeds``; the benchmark's test seeds
