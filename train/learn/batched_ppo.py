@@ -9,8 +9,8 @@ agents each, so ``T B N`` agent-steps)::
 The actor (:class:`agents.torch_policy.GaussianActor`) acts for every agent of
 every copy in one call; agents are told apart by the ``kind`` one-hot of the policy
 input (parameter sharing with agent-kind conditioning). By default the input
-holds relative signals only (:data:`POLICY_ENTRIES`) and the view applies the
-identified actuator inverse and a local consensus-error reward
+holds relative signals only (:data:`POLICY_ENTRIES`: the linear ``ars`` row's
+features) and the view applies the identified actuator inverse
 (:data:`DEFAULT_OPTIONS`): with the absolute outputs in the input and the raw
 reward, this trainer made validation RMS *worse* (1.27 -> 5.7 m on ``nominal``
 in 430k agent-steps, at 4 epochs of 2 minibatches). The critic is an MLP on
@@ -43,21 +43,25 @@ would add per-call overhead and a second copy of every batch, for a loss of ten
 lines. The advantage recursion is tested against TorchRL's functional
 ``generalized_advantage_estimate`` and the loss against a hand computation.
 
-Recipe options (each a field of :class:`BatchedPPOConfig`, default off unless
-stated): the reward ``-log(1 + eps^2 / eps0^2)`` (``reward="log"``; the shift by
+Recipe options (each a field of :class:`BatchedPPOConfig`; the defaults are the
+shipped recipe, :mod:`train.learn.batched_config`, its ablation in ``docs/rl.md``):
+the reward ``-log(1 + eps^2 / eps0^2)`` of the leader error (``reward="log"``) or
+of the measured consensus error xi (``"log_xi"``, the default; the shift by
 ``log eps0^2`` makes it 0 at zero error and keeps a gradient of order
-``1 / eps0`` down to ``eps ~ eps0``), fixed input scales from a warm-up rollout
-(``input_norm="warmup"``) or running ones (the default), a fixed exploration std
-(``learn_std=False``), desynchronised episode ends (``stagger``: the first
-episode of copy b ends after a uniform random number of steps, so the batch covers
-every phase of the episode at every iteration), the transient masked from the
-policy loss (``mask_seconds``), gamma and the CAPS weight.
+``1 / eps0`` down to ``eps ~ eps0``), a per-kind TV term of the reward
+(``tv_weight_by_kind``), input scales that are fixed designer constants with
+signed-log blocks (``input_norm="fixed"``, the default), from a warm-up rollout
+(``"warmup"``) or running, a fixed exploration std (``learn_std=False``),
+desynchronised episode ends (``stagger``: the first episode of copy b ends after
+a uniform random number of steps, so the batch covers every phase of the episode
+at every iteration), the transient masked from the policy loss
+(``mask_seconds``), gamma and the CAPS weight.
 
-Batch shape: learning is shown (tests) at 8 copies x 256 steps per rollout, 10
-epochs of 20 minibatches (the SB3 pipeline's shape): validation RMS 0.724 -> 0.419 m
-on ``nominal`` in 225k agent-steps. At 64 copies x 32 steps (synchronised short
-rollouts: every batch is one phase of the episode) the same budget did not learn
-(0.72 -> 0.86 m); the throughput defaults (256 x 32) are not yet shown to learn.
+Batch shape: the recipe's 64 copies x 128 steps per rollout, 10 epochs of 20
+minibatches, learns on ``default`` (3.22 -> 0.27 m in 2M agent-steps without the
+CAPS term, the learning test). At 64 copies x 32 steps with the earlier defaults
+(synchronised short rollouts: every batch is one phase of the episode) 225k
+agent-steps did not learn on ``nominal`` (0.72 -> 0.86 m).
 
 Seeds: copy b is seeded with ``seed_offset + seed + b`` once (later episodes
 continue its stream); validation uses ``eval_seeds``; the benchmark's test seeds
@@ -70,7 +74,7 @@ import dataclasses
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -78,11 +82,9 @@ import numpy as np
 import torch
 
 from agents.learned_rollout import learner_view, rollout_learned
-from agents.policy_input import DEFAULT_MAX_NEIGHBOURS, PolicyInput, default_entries
+from agents.policy_input import PolicyInput, default_entries
 from agents.policy_input import entries_of as _entries_of
-from agents.rollout import BENCH_X0_STD
 from agents.torch_policy import (
-    ACTIVATIONS,
     GaussianActor,
     TorchPolicy,
     mlp,
@@ -90,19 +92,36 @@ from agents.torch_policy import (
 )
 from masenv import scenarios
 from masenv.clients.infos import divergence_reward
-from masenv.clients.learner_view import LearnerOptions
 from masenv.simulator import metrics
 from masenv.simulator.config import Scenario
 from masenv.simulator.core import BatchedCore
 from masenv.simulator.layout import StateLayout
 from masenv.simulator.leader import reference
-from train.learn.config import LEARNER_PRESET, TEST_SEEDS
+from train.learn.batched_config import (
+    CRITICS,
+    DEFAULT_OPTIONS,
+    INPUT_NORMS,
+    KIND_OF_CRITIC,
+    MIN_INPUT_SCALE,
+    POLICY_ENTRIES,
+    REWARDS,
+    VAR_EPS,
+    BatchedPPOConfig,
+    selection_score,
+)
+from train.learn.batched_config import config_error as _fail
 from train.learn.halves import Halves
 from train.learn.ppo_algebra import gae, gaussian_logp, ppo_loss, rows
 
 __all__ = [
     "CRITICS",
+    "DEFAULT_OPTIONS",
+    "INPUT_NORMS",
+    "KIND_OF_CRITIC",
+    "MIN_INPUT_SCALE",
+    "POLICY_ENTRIES",
     "REWARDS",
+    "VAR_EPS",
     "BatchedPPO",
     "BatchedPPOConfig",
     "RunningStats",
@@ -111,262 +130,9 @@ __all__ = [
     "train",
 ]
 
-#: Policy-input blocks by default: relative signals only (consensus error and
-#: rates, own last command, pinning weight, leader velocity, agent kind), the
-#: blocks of the shipped ``default/ppo`` model. Absolute outputs (``y``,
-#: ``y_ref``, the neighbours' ``y``) drift with the leader over an episode, so a
-#: policy keyed on them meets inputs late in the episode it never saw early on.
-POLICY_ENTRIES: tuple[str, ...] = (
-    "u_prev",
-    "leader_weight",
-    "yd_ref",
-    "kind",
-    "xi",
-    "xi_rate",
-    "y_rate",
-    "nb_rate",
-)
-#: The learner view by default: ``masenv train``'s preset plus the identified
-#: actuator inverse and the local consensus-error reward of the shipped
-#: ``default/ppo`` model (reward scale 0.1, xi weight 1).
-DEFAULT_OPTIONS = dataclasses.replace(
-    LEARNER_PRESET, reward_scale=0.1, xi_weight=1.0, actuator_inverse=True
-)
-#: Critic inputs: the agent's policy input (IPPO) or it and the global state (MAPPO).
-CRITICS: tuple[str, ...] = ("local", "central")
-#: Bench row of each critic (the bundle's kind).
-KIND_OF_CRITIC = {"local": "ppo", "central": "mappo"}
-#: Training rewards: the env's (through the learner view) or the log error.
-REWARDS: tuple[str, ...] = ("env", "log")
-#: Input normalisation: frozen after a warm-up rollout, running, or none.
-INPUT_NORMS: tuple[str, ...] = ("warmup", "running", "none")
-#: Smallest input scale (an entry that is constant in the warm-up keeps scale 1e-3:
-#: a millimetre is then one normalised unit).
-MIN_INPUT_SCALE = 1e-3
-#: Epsilon of the running variances.
-VAR_EPS = 1e-8
 
-
-def _fail(name: str, problem: str) -> ValueError:
-    return ValueError(f"BatchedPPOConfig.{name}: {problem}")
-
-
-def _is_int(v: Any) -> bool:
-    return isinstance(v, int) and not isinstance(v, bool)
-
-
-def _is_real(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
-@dataclass(frozen=True, slots=True, kw_only=True)
-class BatchedPPOConfig:
-    """One batched PPO run (every field validated on construction).
-
-    Parameters
-    ----------
-    scenario : str
-        Training scenario (registered name).
-    critic : str
-        ``"local"`` (IPPO) or ``"central"`` (MAPPO; the critic reads the state).
-    num_envs : int
-        Copies B stepped per call.
-    n_steps : int
-        Env steps per copy and iteration T.
-    total_steps : int
-        Budget in agent-steps (rounded up to whole iterations of ``T B N``).
-    epochs, minibatches : int
-        Passes over each batch, minibatches per pass.
-    learning_rate, gamma, gae_lambda, clip_range : float
-        Adam step, discount, GAE lambda, PPO clip epsilon.
-    ent_coef, vf_coef, max_grad_norm : float
-        Entropy and value weights, gradient-norm clip.
-    hidden, critic_hidden : tuple of int
-        Hidden widths of the actor and the critic.
-    activation : str
-        ``"tanh"`` or ``"relu"``.
-    log_std_init : float
-        Initial log-std of the actions ([-1, 1] units).
-    learn_std : bool
-        Learn the log-std (False: it stays at ``log_std_init``).
-    input_norm : str
-        ``"running"`` (statistics of every rollout so far, updated after each
-        update; the first rollout only sets them), ``"warmup"`` (those of the
-        first rollout, then frozen) or ``"none"``.
-    reward : str
-        ``"env"`` (the learner view's reward) or ``"log"``
-        (``-log(1 + (y_j - y_r)^2 / eps0^2)``, true outputs).
-    log_eps0 : float
-        ``eps0`` of the log reward (output units, m).
-    reward_norm : bool
-        Divide rewards by the running std of the discounted return.
-    episode_seconds : float or None
-        Training episode length (s); None: the scenario's horizon.
-    x0_std : float
-        Initial-state jitter of training episodes (the benchmark's by default).
-    stagger : bool
-        Desynchronise episode ends (see the module docstring).
-    mask_seconds : float
-        Samples earlier than this in their episode get no policy-loss weight.
-    caps_temporal : float
-        Weight of the CAPS temporal smoothness term (0: off).
-    max_neighbours : int
-        Neighbour slots of the policy input.
-    threads : int
-        CPU threads: from 2 on, the actor's and the critic's halves of every
-        minibatch run side by side (:mod:`train.learn.halves`) with
-        ``threads // 2`` torch intra-op threads each; the result is the same.
-    seed, seed_offset : int
-        Run seed; copy b is seeded ``seed_offset + seed + b``.
-    eval_seeds : tuple of int
-        Validation seeds (model selection); never the test seeds 0..4.
-    eval_seconds : float
-        Validation horizon (s); RMS over its second half (the bench's window).
-    eval_every : int
-        Validate every this many iterations (0: only before and after training).
-    policy_entries : tuple of str or None
-        Observation blocks of the policy input; None: every block of the view
-        but ``time`` (:func:`agents.policy_input.default_entries`).
-    options : LearnerOptions
-        The learner view (command scale, features, reward terms, actuator
-        inverse).
-    """
-
-    scenario: str = "default"
-    critic: str = "local"
-    num_envs: int = 256
-    n_steps: int = 32
-    total_steps: int = 20_000_000
-    epochs: int = 10
-    minibatches: int = 20
-    learning_rate: float = 1e-3
-    gamma: float = 0.99
-    gae_lambda: float = 0.95
-    clip_range: float = 0.2
-    ent_coef: float = 0.0
-    vf_coef: float = 0.5
-    max_grad_norm: float = 0.5
-    hidden: tuple[int, ...] = (64, 64)
-    critic_hidden: tuple[int, ...] = (64, 64)
-    activation: str = "tanh"
-    log_std_init: float = -1.0
-    learn_std: bool = True
-    input_norm: str = "running"
-    reward: str = "env"
-    log_eps0: float = 0.01
-    reward_norm: bool = True
-    episode_seconds: float | None = None
-    x0_std: float = BENCH_X0_STD
-    stagger: bool = False
-    mask_seconds: float = 0.0
-    caps_temporal: float = 0.0
-    max_neighbours: int = DEFAULT_MAX_NEIGHBOURS
-    threads: int = 1
-    seed: int = 0
-    seed_offset: int = 1000
-    eval_seeds: tuple[int, ...] = (100, 101, 102, 103, 104)
-    eval_seconds: float = 40.0
-    eval_every: int = 0
-    policy_entries: tuple[str, ...] | None = POLICY_ENTRIES
-    options: LearnerOptions = field(default_factory=lambda: DEFAULT_OPTIONS)
-
-    def __post_init__(self) -> None:  # noqa: C901 (one check per field)
-        if self.scenario not in scenarios.names():
-            raise _fail(
-                "scenario", f"one of {scenarios.names()}, got {self.scenario!r}"
-            )
-        for name, allowed in (
-            ("critic", CRITICS),
-            ("reward", REWARDS),
-            ("input_norm", INPUT_NORMS),
-            ("activation", ACTIVATIONS),
-        ):
-            if getattr(self, name) not in allowed:
-                raise _fail(name, f"one of {allowed}, got {getattr(self, name)!r}")
-        for name, low in (
-            ("num_envs", 1),
-            ("n_steps", 1),
-            ("total_steps", 1),
-            ("epochs", 1),
-            ("minibatches", 1),
-            ("max_neighbours", 0),
-            ("threads", 1),
-            ("seed", 0),
-            ("seed_offset", 0),
-            ("eval_every", 0),
-        ):
-            v = getattr(self, name)
-            if not _is_int(v) or v < low:
-                raise _fail(name, f"an int >= {low}, got {v!r}")
-        for name, lo, hi in (
-            ("learning_rate", 0.0, 1.0),
-            ("gamma", 0.0, 1.0),
-            ("gae_lambda", 0.0, 1.0),
-            ("clip_range", 0.0, 1.0),
-            ("log_eps0", 0.0, math.inf),
-            ("eval_seconds", 0.0, math.inf),
-        ):
-            v = getattr(self, name)
-            if not (_is_real(v) and lo < v <= hi):
-                raise _fail(name, f"a number in ({lo}, {hi}], got {v!r}")
-        for name in ("ent_coef", "vf_coef", "max_grad_norm", "x0_std"):
-            v = getattr(self, name)
-            if not (_is_real(v) and v >= 0):
-                raise _fail(name, f"a number >= 0, got {v!r}")
-        for name in ("mask_seconds", "caps_temporal"):
-            v = getattr(self, name)
-            if not (_is_real(v) and v >= 0):
-                raise _fail(name, f"a number >= 0, got {v!r}")
-        if not _is_real(self.log_std_init):
-            raise _fail("log_std_init", f"a finite number, got {self.log_std_init!r}")
-        ep = self.episode_seconds
-        if ep is not None and not (_is_real(ep) and ep > 0):
-            raise _fail("episode_seconds", f"None or a number > 0, got {ep!r}")
-        for name in ("hidden", "critic_hidden"):
-            widths = tuple(getattr(self, name))
-            if not all(_is_int(w) and w >= 1 for w in widths):
-                raise _fail(name, f"ints >= 1, got {widths!r}")
-            object.__setattr__(self, name, widths)
-        for name in ("learn_std", "reward_norm", "stagger"):
-            if not isinstance(getattr(self, name), bool):
-                raise _fail(name, f"a bool, got {getattr(self, name)!r}")
-        seeds = tuple(self.eval_seeds)
-        if not seeds or not all(_is_int(s) and s >= 0 for s in seeds):
-            raise _fail("eval_seeds", f"ints >= 0, got {seeds!r}")
-        held = sorted(set(seeds) & set(TEST_SEEDS))
-        if held:
-            raise _fail("eval_seeds", f"{held} are the benchmark's test seeds")
-        object.__setattr__(self, "eval_seeds", seeds)
-        first = self.seed_offset + self.seed
-        if first <= max(TEST_SEEDS):
-            raise _fail(
-                "seed_offset",
-                f"copies would be seeded from {first}, a test seed of the benchmark",
-            )
-        if not isinstance(self.options, LearnerOptions):
-            raise _fail("options", "expected LearnerOptions")
-        names = self.policy_entries
-        if names is not None:
-            names = tuple(names)
-            if not names or not all(isinstance(e, str) for e in names):
-                raise _fail("policy_entries", f"block names, got {names!r}")
-            object.__setattr__(self, "policy_entries", names)
-
-    @property
-    def kind(self) -> str:
-        """Bench row of the trained actor (``"ppo"`` or ``"mappo"``)."""
-        return KIND_OF_CRITIC[self.critic]
-
-    def to_dict(self) -> dict[str, Any]:
-        """JSON-compatible dict (the bundle's ``train_config``)."""
-        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        out["options"] = self.options.to_dict()
-        out["hidden"] = list(self.hidden)
-        out["critic_hidden"] = list(self.critic_hidden)
-        out["eval_seeds"] = list(self.eval_seeds)
-        if self.policy_entries is not None:
-            out["policy_entries"] = list(self.policy_entries)
-        return out
+#: Validation log of a run with an output directory (one entry per validation).
+HISTORY_FILE = "history.json"
 
 
 # ------------------------------------------------------------------ statistics
@@ -409,6 +175,39 @@ def training_scenario(cfg: BatchedPPOConfig) -> Scenario:
     return scn.replace(sim=sim)
 
 
+def _block_slice(pin: PolicyInput, name: str, field_name: str) -> slice:
+    """Entries of block ``name`` in the policy input (ValueError naming the field)."""
+    if name not in pin.entries:
+        raise _fail(field_name, f"{name!r} is not a policy-input block {pin.entries}")
+    i = pin.entries.index(name)
+    width = pin.widths[i] * (pin.max_neighbours if pin.per_neighbour[i] else 1)
+    start = pin.offset(name)
+    return slice(start, start + width)
+
+
+def _fixed_scale_vector(
+    cfg: BatchedPPOConfig, pin: PolicyInput
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-entry divisors of ``input_norm="fixed"`` (1 outside ``input_scales``)
+    and the signed-log mask (``input_symlog``).
+
+    Raises
+    ------
+    ValueError
+        For a block of ``input_scales`` or ``input_symlog`` the policy input does
+        not read.
+    """
+    scale = np.ones(pin.size)
+    symlog = np.zeros(pin.size, dtype=bool)
+    if cfg.input_norm != "fixed":  # the fields are read by the fixed mode only
+        return scale, symlog
+    for name, value in cfg.input_scales:
+        scale[_block_slice(pin, name, "input_scales")] = value
+    for name in cfg.input_symlog:
+        symlog[_block_slice(pin, name, "input_symlog")] = True
+    return scale, symlog
+
+
 class BatchedPPO:
     """The trainer: rollouts of all copies at once, then PPO epochs.
 
@@ -441,6 +240,14 @@ class BatchedPPO:
         )
         self.binding = self.policy_input.bind(source, scn)
         self.stepper = real if stepper_factory is None else stepper_factory(real)
+        table = dict(cfg.tv_weight_by_kind)
+        self._tv_w = np.array([table.get(ag.kind, 0.0) for ag in scn.agents])
+        self._xi_col = -1
+        if cfg.reward == "log_xi":
+            cols = {e.name: e.start for e in source}
+            if "xi" not in cols:
+                raise _fail("reward", '"log_xi" needs the view\'s "xi" feature')
+            self._xi_col = cols["xi"]
         self.n_agents = n = real.n_agents
         self.action_dim = real.action_dim
         self.episode_steps = real.max_steps
@@ -463,6 +270,9 @@ class BatchedPPO:
         self.critic = torch.nn.Sequential(body, head)
         self.critic_stats = RunningStats(self.critic_dim)
         self.input_stats = RunningStats(p)
+        self._fixed_scale, symlog = _fixed_scale_vector(cfg, self.policy_input)
+        self._critic_symlog = torch.zeros(self.critic_dim, dtype=torch.bool)
+        self._critic_symlog[:p] = torch.from_numpy(symlog)
         self._critic_loc = torch.zeros(self.critic_dim)
         self._critic_scale = torch.ones(self.critic_dim)
         params = [q for q in self.actor.parameters() if q.requires_grad]
@@ -492,9 +302,12 @@ class BatchedPPO:
         worst = math.log1p((scn.sim.state_bound / cfg.log_eps0) ** 2)
         return -worst / (1.0 - cfg.gamma) if cfg.gamma < 1 else -worst
 
-    def _reward(self, env_reward: np.ndarray) -> np.ndarray:
+    def _reward(self, env_reward: np.ndarray, raw: np.ndarray) -> np.ndarray:
         if self.config.reward == "env":
             return np.asarray(env_reward, dtype=np.float64)
+        if self.config.reward == "log_xi":
+            xi = np.asarray(raw[:, :, self._xi_col], dtype=np.float64)
+            return -np.log1p((xi / self.config.log_eps0) ** 2)
         y = self.stepper.x[:, :, 0]
         err = y - self._y_ref[self._k][:, None]
         return -np.log1p((err / self.config.log_eps0) ** 2)
@@ -518,6 +331,7 @@ class BatchedPPO:
         b = cfg.num_envs
         seeds = [cfg.seed_offset + cfg.seed + i for i in range(b)]
         raw = self.stepper.reset(seeds)
+        self._u_last = np.array(self.stepper.u, dtype=np.float64)
         self._k = np.zeros(b, dtype=np.int64)
         self._limit = np.full(b, self.episode_steps, dtype=np.int64)
         if cfg.stagger:
@@ -533,13 +347,20 @@ class BatchedPPO:
             return self._value_t(x)
 
     def _refresh_critic_scales(self) -> None:
-        if self.config.input_norm == "none":
+        norm = self.config.input_norm
+        if norm == "none":
             return
-        self._critic_loc = torch.as_tensor(self.critic_stats.mean, dtype=torch.float32)
-        self._critic_scale = torch.as_tensor(
-            self.critic_stats.scale(), dtype=torch.float32
-        )
-        self.actor.set_input_scales(self.input_stats.mean, self.input_stats.scale())
+        loc, scale = self.critic_stats.mean.copy(), self.critic_stats.scale()
+        if norm == "fixed":
+            p = self.policy_input.size
+            loc[:p], scale[:p] = 0.0, self._fixed_scale
+            self.actor.set_input_scales(
+                np.zeros(p), self._fixed_scale, self._critic_symlog[:p].numpy()
+            )
+        else:
+            self.actor.set_input_scales(self.input_stats.mean, self.input_stats.scale())
+        self._critic_loc = torch.as_tensor(loc, dtype=torch.float32)
+        self._critic_scale = torch.as_tensor(scale, dtype=torch.float32)
 
     # ------------------------------------------------------------ rollout
     def collect(self) -> dict[str, torch.Tensor]:
@@ -585,7 +406,11 @@ class BatchedPPO:
                 env_act = np.clip(act.numpy().reshape(cfg.num_envs, n, a), -1.0, 1.0)
                 raw, env_rew, diverged = self.stepper.step(env_act)
                 self._k += 1
-                rew = self._reward(env_rew)
+                rew = self._reward(env_rew, raw)
+                if self._tv_w.any():
+                    u_now = np.array(self.stepper.u, dtype=np.float64)
+                    rew = rew - self._tv_w * np.abs(u_now - self._u_last)
+                    self._u_last = u_now
                 diverged = np.asarray(diverged, dtype=bool)
                 if diverged.any():
                     rew[diverged] = self._penalty
@@ -604,6 +429,7 @@ class BatchedPPO:
                 if ended.any():
                     idx = np.flatnonzero(ended)
                     raw = self.stepper.reset(None, idx.tolist())
+                    self._u_last[idx] = np.asarray(self.stepper.u)[idx]
                     self._k[idx] = 0
                     self._limit[idx] = self.episode_steps
                     pin = self.binding.build(raw)
@@ -642,7 +468,8 @@ class BatchedPPO:
         self._refresh_critic_scales()
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
-        """PPO epochs on one rollout; returns mean losses."""
+        """PPO epochs on one rollout; returns mean losses, the approximate KL
+        divergence from the rollout policy and the clipped fraction."""
         cfg = self.config
         adv, target = gae(
             batch["reward"],
@@ -657,11 +484,17 @@ class BatchedPPO:
         adv_f, target_f = adv.reshape(-1), target.reshape(-1)
         total = adv_f.shape[0]
         size = max(1, total // cfg.minibatches)
-        log: dict[str, float] = {"policy": 0.0, "value": 0.0, "caps": 0.0}
+        log: dict[str, float] = {
+            "policy": 0.0,
+            "value": 0.0,
+            "caps": 0.0,
+            "kl": 0.0,
+            "clip_fraction": 0.0,
+        }
         count = 0
         params = [q for g in self.optimizer.param_groups for q in g["params"]]
 
-        def actor_half(idx: torch.Tensor) -> tuple[float, float]:
+        def actor_half(idx: torch.Tensor) -> tuple[float, float, float, float]:
             # the policy terms of the loss and their gradients (actor parameters)
             mean = self.actor(rows(flat["obs"], idx))
             logp = gaussian_logp(rows(flat["act"], idx), mean, self.actor.log_std)
@@ -683,7 +516,13 @@ class BatchedPPO:
                 caps = (((nxt - mean) ** 2) * cont).sum(-1).mean()
                 loss = loss + cfg.caps_temporal * caps
             loss.backward()
-            return pl.item(), caps.item()
+            with torch.no_grad():  # diagnostics: approximate KL, clipped fraction
+                log_ratio = logp - rows(flat["logp"], idx)
+                kl = float(((log_ratio.exp() - 1) - log_ratio).mean())
+                clip = float(
+                    ((log_ratio.exp() - 1).abs() > cfg.clip_range).float().mean()
+                )
+            return pl.item(), caps.item(), kl, clip
 
         def critic_half(idx: torch.Tensor) -> float:
             # the value term and its gradients (critic parameters only)
@@ -697,12 +536,16 @@ class BatchedPPO:
             for start in range(0, total - size + 1, size):
                 idx = perm[start : start + size]
                 self.optimizer.zero_grad(set_to_none=True)
-                (pl, caps), vl = self._halves.run(actor_half, critic_half, idx)
+                (pl, caps, kl, clip), vl = self._halves.run(
+                    actor_half, critic_half, idx
+                )
                 torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
                 self.optimizer.step()
                 log["policy"] += pl
                 log["value"] += vl
                 log["caps"] += caps
+                log["kl"] += kl
+                log["clip_fraction"] += clip
                 count += 1
         if cfg.input_norm == "running":
             self.input_stats.update(flat["obs"].numpy())
@@ -712,8 +555,9 @@ class BatchedPPO:
         return {k: v / max(count, 1) for k, v in log.items()}
 
     def _value_t(self, cin: torch.Tensor) -> torch.Tensor:
-        z = torch.clamp((cin - self._critic_loc) / self._critic_scale, -10.0, 10.0)
-        return self.critic(z).squeeze(-1)
+        z = (cin - self._critic_loc) / self._critic_scale
+        z = torch.where(self._critic_symlog, torch.sign(z) * torch.log1p(z.abs()), z)
+        return self.critic(torch.clamp(z, -10.0, 10.0)).squeeze(-1)
 
     def iterate(self) -> dict[str, float]:
         """One rollout and its update."""
@@ -785,8 +629,11 @@ def train(
     """Train for ``config.total_steps`` agent-steps; select on the validation seeds.
 
     The policy is validated before the first update, every ``eval_every``
-    iterations and after the last; the one with the lowest finite mean RMS is
-    ``best`` (saved to ``out/best`` with ``out/last``, if ``out`` is given).
+    iterations and after the last; the one with the lowest finite
+    :func:`~train.learn.batched_config.selection_score` (by default the mean RMS;
+    a validation with a diverged seed is never selected) is ``best`` (saved to
+    ``out/best`` with ``out/last``, and every validation to ``out/history.json``,
+    if ``out`` is given).
     """
     cfg = config
     start = time.perf_counter()
@@ -808,9 +655,9 @@ def train(
                 f"agent-steps {trainer.agent_steps}: validation RMS "
                 f"{res['rms_mean']:.4g} ({res['diverged']} diverged)"
             )
-        rms = res["rms_mean"]
-        if math.isfinite(rms) and (best is None or rms < best[0]):
-            best = (rms, pol)
+        res["score"] = score = selection_score(cfg, res)
+        if math.isfinite(score) and (best is None or score < best[0]):
+            best = (score, pol)
 
     check()
     for k in range(1, n_iter + 1):
@@ -824,9 +671,12 @@ def train(
     chosen = last if best is None else best[1]
     chosen.info.update(info)
     if out is not None:
+        import json
+
         root = Path(out)
         last.save(root / "last")
         chosen.save(root / "best")
+        (root / HISTORY_FILE).write_text(json.dumps(history, indent=1) + "\n")
     return TrainResult(
         policy=last,
         best=chosen,
