@@ -203,3 +203,27 @@ def test_remake_smoke_trains_and_installs_a_tuned_row(
     assert doc["tuning"]["budget_env_s"] <= 300
     assert "Smoke run" in (model / "PROVENANCE.md").read_text()
     assert "installed" in capsys.readouterr().out
+
+
+def test_remake_smoke_installs_the_batched_ppo_with_its_record(
+    tmp_path: Path,
+) -> None:
+    """The batched trainer's run directory is committed with a tuning record and
+    the command in ``best/policy.json`` (before, both were typed in by hand)."""
+    from train.bench.tuning_info import bundle_tuning
+
+    root = tmp_path / "models"
+    argv = ["models", "remake", "--smoke", "--no-report", "--only", "default/ppo"]
+    argv += ["--root", str(REPO), "--models-root", str(root)]
+    assert masenv_cli.main([*argv, "--work", str(tmp_path / "work")]) == 0
+    model = root / "default" / "ppo"
+    record = bundle_tuning(model, "ppo")
+    result = json.loads((model / "result.json").read_text())
+    assert record["budget_agent_steps"] == result["timesteps"] > 0
+    assert record["selection_seeds"] == [100, 101, 102, 103, 104]
+    entry = by_path("default/ppo")
+    recorded = models_command.recorded_command(entry, model)
+    assert recorded is not None
+    assert shlex.split(recorded)[:-2] == ["masenv", *entry.argv, *entry.smoke]
+    assert (model / "validation_history.json").is_file()
+    assert (tmp_path / "work" / "default--ppo" / MANIFEST).is_file()

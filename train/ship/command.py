@@ -88,6 +88,7 @@ def select(only: str | None) -> tuple[ShippedModel, ...]:
 #: Where each install kind records the command that made it (file, JSON keys).
 _RECORDED: dict[str, tuple[str, tuple[str, ...]]] = {
     "run": ("provenance.json", ("command",)),
+    "batched": ("policy.json", ("info", "command")),
     "tuned": ("tuned.json", ("provenance", "command")),
     "ars": ("policy.json", ("info", "provenance", "command")),
 }

@@ -46,7 +46,7 @@ def check_run(entry: ShippedModel, run: Path, smoke: bool = False) -> Path:
     want = bundle / _bundle_file(entry)
     if not want.is_file():
         raise ValueError(f"run: {entry.path}: no {want} (did the command finish?)")
-    if entry.install in ("ars", "tuned") and not (run / HISTORY[0]).is_file():
+    if entry.install != "run" and not (run / HISTORY[0]).is_file():
         raise ValueError(f"run: {entry.path}: no {run / HISTORY[0]}")
     return bundle
 
@@ -119,11 +119,11 @@ def install(
             if entry.install == "tuned" and item.name != "tuned.json":
                 continue
             _copy(item, rd.path / item.name)
-        if entry.install == "run":
+        if entry.install in ("run", "batched"):
             for name in RUN_EXTRAS:
                 if (run / name).exists():
                     _copy(run / name, rd.path / name)
-        else:
+        if entry.install != "run":
             shutil.copy2(run / HISTORY[0], rd.path / HISTORY[1])
         if entry.install == "ars":
             meta = json.loads((rd.path / "policy.json").read_text())
@@ -168,6 +168,16 @@ def _run_facts(entry: ShippedModel, model: Path) -> tuple[dict[str, Any], list[s
         lines += [f"- before this command: {k} = {v:g}" for k, v in entry.prior_cost]
         return meta["info"]["provenance"], lines
     prov = json.loads((model / "provenance.json").read_text())
+    if entry.install == "batched":
+        t = meta["info"]["tuning"]
+        lines = [
+            f"- method: {t['method']}",
+            f"- budget: {t['budget_agent_steps']:,} agent-steps "
+            f"({t['budget_env_s']:,.0f} env-s), {t['cpu_s']:.0f} CPU-s",
+            f"- selected: the validation at {t['selected_at_agent_steps']:,} "
+            f"agent-steps on seeds {t['selection_seeds']}",
+        ]
+        return prov, lines
     res = json.loads((model / "result.json").read_text())
     lines = [
         f"- budget: {res.get('timesteps', 0):,} agent-steps; "

@@ -12,6 +12,10 @@ Install kinds
 ``run``
     A learner run of ``masenv train`` (SB3 or the batched engine): the bundle is
     the run's ``policy/`` (the checkpoint the run selected on its validation seeds).
+``batched``
+    A run of the batched trainer (``masenv train ppo``, torch engine): the bundle is
+    ``best/`` (it carries its tuning record and command), kept with the run's
+    ``result.json``, ``provenance.json`` and validation history.
 ``ars``
     A ``masenv train ars`` run: the bundle is one checkpoint; its ``policy.json``
     gains the tuning record the benchmark prints (method, budget, selection).
@@ -38,7 +42,7 @@ __all__ = [
 #: Where the shipped models live, relative to the repository root.
 MODELS_DIR = Path("models")
 #: How a run becomes a shipped directory (see the module docstring).
-INSTALL_KINDS: tuple[str, ...] = ("run", "ars", "tuned")
+INSTALL_KINDS: tuple[str, ...] = ("run", "batched", "ars", "tuned")
 #: Files whose presence makes a directory of ``models/`` a shipped model.
 BUNDLE_FILES: tuple[str, ...] = ("policy.json", "tuned.json")
 #: Run files kept beside the bundle of a ``run`` install.
@@ -156,7 +160,12 @@ _RESIDUAL_GAP = (
 )
 #: The v1 commands wrote Python booleans, which the ``--set`` grammar now refuses.
 _V1_BOOLEANS = (
-    "recorded with True/False, which --set now refuses (true/false): same values"
+    "recorded with True/False, which --set now refuses (true/false), and before "
+    "`train ppo` ran the batched trainer by default (--engine sb3): same run"
+)
+_BATCHED_SMOKE = (
+    "--timesteps 2560 --n-envs 4 --set n_steps=128 --set eval_seconds=2"
+    " --set eval_every=1"
 )
 _SB3_SMOKE = "--timesteps 2048 --set eval_freq=1024 --horizon 2"
 #: A residual engages at 10 s, so its smoke episodes run longer.
@@ -179,10 +188,13 @@ _TUNE_SMOKE = (
 SHIPPED: tuple[ShippedModel, ...] = (
     ShippedModel(
         "default/ppo",
-        "train ppo --scenario default --timesteps 2000000 --seed 7" + _PPO_V1,
-        "run",
-        smoke_line=_SB3_SMOKE,
-        recorded_differs=_V1_BOOLEANS,
+        "train ppo --seed 0 --set 'select_reference=[[0.00261,6.63],[0.01457,11.17],"
+        "[0.02473,24.91],[0.02052,2.99],[0.01948,5.19]]'",
+        "batched",
+        bundle="best",
+        smoke_line=_BATCHED_SMOKE,
+        recorded_differs="trained before the batched command recorded its run "
+        "directory; the same trainer, recipe and seed",
     ),
     ShippedModel(
         "default/ppo-residual",
@@ -237,7 +249,8 @@ SHIPPED: tuple[ShippedModel, ...] = (
     ),
     ShippedModel(
         "backlash-mismatch/ppo",
-        "train ppo --scenario backlash-mismatch --timesteps 2000000 --seed 7" + _PPO_V1,
+        "train ppo --engine sb3 --scenario backlash-mismatch --timesteps 2000000"
+        " --seed 7" + _PPO_V1,
         "run",
         smoke_line=_SB3_SMOKE,
         recorded_differs=_V1_BOOLEANS,
