@@ -10,6 +10,7 @@ from typing import Any
 
 import pytest
 
+from train.sweep import scaling
 from train.sweep.scaling import summarize_workers, task_size_markdown
 
 
@@ -82,3 +83,45 @@ def test_task_size_table_names_the_smallest_task_under_the_bound() -> None:
         "Smallest task with overhead < 5 %: 8 seeds x 5 s (280 ms per task)."
     )
     assert "Smallest" not in task_size_markdown(rows[:1])
+
+
+class _FakeRay:
+    """The three calls of ``ray`` that ``_cluster`` makes, recorded."""
+
+    def __init__(self) -> None:
+        self.calls: list[str] = []
+
+    def is_initialized(self) -> bool:
+        return False
+
+    def init(self, **kwargs: object) -> None:
+        self.calls.append("init")
+
+    def shutdown(self) -> None:
+        self.calls.append("shutdown")
+
+
+class _FakeEngine:
+    def __init__(self, options: object) -> None:
+        del options
+
+    def __enter__(self) -> _FakeEngine:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        return None
+
+
+@pytest.mark.parametrize("warm", [True, False])
+def test_a_cold_cluster_skips_the_warm_up_sweep(
+    warm: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    fake = _FakeRay()
+    swept: list[object] = []
+    monkeypatch.setattr(scaling, "require_ray", lambda: fake)
+    monkeypatch.setattr(scaling, "RayEngine", _FakeEngine)
+    monkeypatch.setattr(scaling, "run_sweep", lambda plan, engine: swept.append(plan))
+    with scaling._cluster(2, warm=warm):
+        assert fake.calls == ["init"]
+        assert len(swept) == (1 if warm else 0)
+    assert fake.calls == ["init", "shutdown"]

@@ -6,13 +6,16 @@ with :class:`~train.sweep.engines.RayEngine`, store and report written to a
 temporary directory)::
 
     python -m train.sweep.scaling workers --workers 1,2 --rounds 3
+    python -m train.sweep.scaling workers --workers 1,2 --rounds 3 --cold
     python -m train.sweep.scaling task-size --chunks 1,4,16 --horizons 5,40
 
 ``workers``
     The same grid at each worker count, rounds interleaved (1, 2, 1, 2, ...),
     each run on a fresh local cluster of that many CPUs whose workers were
     warmed first (numba's cache loaded, so the figures compare steady
-    scheduling, not process start). Per run: the makespan (driver wall time from
+    scheduling, not process start; ``--cold`` skips the warm-up, so each worker's
+    first task also pays its process start and loading the kernels from disk).
+    Per run: the makespan (driver wall time from
     the first submission to the last result), the sum of the tasks' wall and
     CPU times inside the workers, utilisation and overhead
     (:func:`train.sweep.engines.execution_stats`).
@@ -69,9 +72,12 @@ OVERHEAD_TARGET = 0.05
 
 
 @contextlib.contextmanager
-def _cluster(num_cpus: int) -> Iterator[None]:
+def _cluster(num_cpus: int, warm: bool = True) -> Iterator[None]:
     """A fresh local Ray cluster of ``num_cpus`` CPUs, warmed (every worker has
-    imported masenv and loaded the compiled kernels)."""
+    imported masenv and loaded the compiled kernels) unless ``warm`` is False:
+    then the first task of each worker pays its process start and the load of
+    the kernels from numba's on-disk cache (a cold worker; nothing is compiled
+    when the cache is warm, ``tests/ray/test_sweep.py`` counts it)."""
     ray = require_ray()
     if ray.is_initialized():
         ray.shutdown()
@@ -83,7 +89,10 @@ def _cluster(num_cpus: int) -> Iterator[None]:
     )
     try:
         with tempfile.TemporaryDirectory() as tmp:
-            warm = _plan(
+            if not warm:
+                yield
+                return
+            warm_plan = _plan(
                 Path(tmp) / "warm",
                 scenarios=("default",),
                 controllers=bench_settings.DEFAULT_CONTROLLERS,
@@ -92,7 +101,7 @@ def _cluster(num_cpus: int) -> Iterator[None]:
                 horizon=0.2,
             )
             with RayEngine(RayOptions()) as engine:
-                run_sweep(warm, engine)
+                run_sweep(warm_plan, engine)
         yield
     finally:
         ray.shutdown()
@@ -150,13 +159,14 @@ def _timed_run(plan: SweepPlan, num_workers: int | None = None) -> dict[str, Any
 
 
 def measure_workers(
-    workers: Sequence[int], rounds: int, grid: dict[str, Any]
+    workers: Sequence[int], rounds: int, grid: dict[str, Any], cold: bool = False
 ) -> list[dict[str, Any]]:
-    """Interleaved runs of one grid at each worker count (see module docstring)."""
+    """Interleaved runs of one grid at each worker count (see module docstring);
+    ``cold``: the workers are not warmed first."""
     runs = []
     for r in range(rounds):
         for w in workers:
-            with _cluster(w), tempfile.TemporaryDirectory() as tmp:
+            with _cluster(w, warm=not cold), tempfile.TemporaryDirectory() as tmp:
                 plan = _plan(Path(tmp) / "out", **grid)
                 ex = _timed_run(plan)
             ex["round"], ex["workers"] = r, w
@@ -311,6 +321,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     w = sub.add_parser("workers", help="sweep wall time at each worker count")
     w.add_argument("--workers", type=_ints, default=[1, 2])
     w.add_argument("--rounds", type=int, default=3)
+    w.add_argument(
+        "--cold",
+        action="store_true",
+        help="do not warm the workers first (each pays its start and cache load)",
+    )
     w.add_argument("--scenarios", default="default,comm-delay")
     w.add_argument(
         "--controllers", default=",".join(bench_settings.DEFAULT_CONTROLLERS)
@@ -335,7 +350,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "chunk_size": args.chunk_size,
             "horizon": args.horizon,
         }
-        runs = measure_workers(args.workers, args.rounds, grid)
+        runs = measure_workers(args.workers, args.rounds, grid, cold=args.cold)
         rows = summarize_workers(runs)
         print(workers_markdown(rows))
         result: dict[str, Any] = {"grid": grid, "runs": runs, "summary": rows}
