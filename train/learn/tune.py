@@ -8,8 +8,8 @@ log(1 + TV / s_TV) over the last leader period of ``horizon``-second episodes),
 with the controller at its own 2 ms design rate and the outputs and the command
 sampled at every control tick. Training episodes from ``train_seed`` on (fresh
 seeds every iteration, the same for every direction), selection on ``val_seeds``
-every ``eval_every`` iterations (the best validation cost is the result), test
-seeds never.
+every ``eval_every`` iterations (the best validation cost is the result, or with
+``select_tv_ratio`` the lowest validation RMS within a TV bound), test seeds never.
 
 Every perturbed vector is its own controller and runs its ``seeds_per_direction``
 episodes as one batch of the core (the packed controllers hold one parameter row
@@ -64,6 +64,10 @@ TUNED_FILE = "tuned.json"
 INVERSE_TARGET = "inverse"
 #: Most env-seconds of one tuning run.
 MAX_BUDGET = 1e7
+#: Reference row of the TV selection rule: ATCBAIC with the true actuator's inverse.
+ORACLE = "oracle"
+#: Reference rows of the TV selection rule.
+REFERENCES: tuple[str, str] = ("designer", ORACLE)
 
 
 def _check_int(name: str, value: Any, low: int, high: int | None = None) -> None:
@@ -116,6 +120,21 @@ class TuneConfig:
         ``inverse`` only: update each agent's parameters with that agent's own
         cost in the same episodes (:func:`train.learn.random_search.blockwise_ars_step`)
         instead of the team cost.
+    cost_window : float
+        Seconds at the end of every episode the cost (and the validation RMS and
+        TV) is computed over; 0 (default): the last leader period (half the
+        horizon for a leader without a period). ``horizon=40, cost_window=20``
+        scores what the bench scores (seconds 20-40 of 40 s episodes).
+    select_tv_ratio : float
+        0 (default): the result is the checkpoint of the best validation cost.
+        Otherwise the checkpoint of the lowest validation team RMS among those
+        whose validation team TV(u) is at most this multiple of the reference
+        row's on the same seeds (if none is, the lowest TV ratio, and the record
+        says so).
+    select_reference : {"designer", "oracle"}
+        The reference row of ``select_tv_ratio`` (``inverse`` only for
+        ``oracle``): the controller with the designer's constants (z = 0), or
+        ATCBAIC whose inverse is the true actuator's (the bench's oracle inverse).
     """
 
     target: str = "atcbaic"
@@ -136,6 +155,9 @@ class TuneConfig:
     eval_every: int = 5
     decay: float = 1.0
     per_agent: bool = False
+    cost_window: float = 0.0
+    select_tv_ratio: float = 0.0
+    select_reference: str = "designer"
 
     def __post_init__(self) -> None:
         if self.target not in ROWS:
@@ -165,6 +187,18 @@ class TuneConfig:
             raise ValueError(
                 f"TuneConfig.per_agent: only for target {INVERSE_TARGET!r} (the "
                 f"constants of {self.target!r} are shared by all agents)"
+            )
+        _check_real("cost_window", self.cost_window, -1e-300, self.horizon)
+        _check_real("select_tv_ratio", self.select_tv_ratio, -1e-300, 1e3)
+        if self.select_reference not in REFERENCES:
+            raise ValueError(
+                f"TuneConfig.select_reference: one of {list(REFERENCES)}, got "
+                f"{self.select_reference!r}"
+            )
+        if self.select_reference == ORACLE and self.target != INVERSE_TARGET:
+            raise ValueError(
+                f"TuneConfig.select_reference: {ORACLE!r} only for target "
+                f"{INVERSE_TARGET!r}"
             )
         object.__setattr__(
             self,
@@ -206,8 +240,9 @@ class TuneConfig:
         return n
 
     def spent_env_s(self, n: int) -> float:
-        """Env-seconds of a run of ``n`` iterations."""
-        validations = (n - 1) // self.eval_every + 2
+        """Env-seconds of a run of ``n`` iterations (with the reference row's
+        validation episodes when the selection needs them)."""
+        validations = (n - 1) // self.eval_every + 2 + int(self.select_tv_ratio > 0)
         return n * self.iteration_env_s + validations * self.validation_env_s
 
     @property
@@ -243,7 +278,9 @@ class ScriptedRunner:
         times = sim.env_dt * np.arange(1, self.steps + 1)
         self.y_ref = reference(self.scenario.leader, times)[0]
         freqs = [f for f in self.scenario.leader.freqs if f > 0]
-        if self.scenario.leader.kind == "sine" and freqs:
+        if cfg.cost_window > 0:
+            window = cfg.cost_window
+        elif self.scenario.leader.kind == "sine" and freqs:
             window = 2 * math.pi / min(freqs)
         else:
             window = cfg.horizon / 2
@@ -260,11 +297,32 @@ class ScriptedRunner:
 
     def run(self, z: np.ndarray, seeds: Sequence[int]) -> EpisodeBatch:
         """Episodes of the constants ``z`` on ``seeds`` (one batch)."""
+        return self._episodes(self.space.options(z), seeds)
+
+    def reference_options(self) -> dict[str, Any]:
+        """Controller options of the selection's reference row."""
+        if self.cfg.select_reference != ORACLE:
+            return self.space.options(np.zeros(self.space.dim))
+        acts = [a.actuator for a in self.scenario.agents]
+        if any(a.kind != "backlash" for a in acts):
+            raise ValueError(
+                "TuneConfig.select_reference: 'oracle' needs a backlash actuator "
+                f"on every agent of {self.cfg.scenario!r}"
+            )
+        return {
+            "inverse_slope": tuple(float(a.slope) for a in acts),
+            "inverse_gap_right": tuple(float(a.gap_right) for a in acts),
+            "inverse_gap_left": tuple(float(a.gap_left) for a in acts),
+        }
+
+    def run_reference(self, seeds: Sequence[int]) -> EpisodeBatch:
+        """Episodes of the selection's reference row on ``seeds``."""
+        return self._episodes(self.reference_options(), seeds)
+
+    def _episodes(self, options: dict[str, Any], seeds: Sequence[int]) -> EpisodeBatch:
         b, n = len(seeds), self.scenario.size
         try:
-            ctrl = controllers.make(
-                self.space.controller, self.ctx, **self.space.options(z)
-            )
+            ctrl = controllers.make(self.space.controller, self.ctx, **options)
         except ValueError:  # constants the controller refuses: a failed episode
             nan = np.full((b, n), np.nan)
             return EpisodeBatch(
@@ -323,7 +381,9 @@ def tune(
     progress: bool = False,
     checkpoint: Callable[[int, dict[str, Any]], None] | None = None,
 ) -> TuneResult:
-    """Run ARS on the row's constants; return those of the best validation cost.
+    """Run ARS on the row's constants; return those of the selected checkpoint
+    (the best validation cost, or :func:`select_checkpoint`'s with
+    ``cfg.select_tv_ratio``).
 
     ``checkpoint(iteration, record)`` is called after every validation with the
     validation record (incl. the constants ``values``).
@@ -339,6 +399,11 @@ def tune(
     m = cfg.seeds_per_direction
     bar = _bar(cfg.iterations, progress)
     blocks = np.repeat(np.arange(run.scenario.size), 3)  # inverse: 3 entries per agent
+    reference: dict[str, Any] | None = None
+    if cfg.select_tv_ratio > 0:
+        ref = run.run_reference(cfg.val_seeds)
+        env_s += cfg.validation_env_s
+        reference = {"row": cfg.select_reference, **_summary(ref)}
 
     def validate(it: int) -> None:
         nonlocal best, env_s
@@ -348,14 +413,15 @@ def tune(
         val: dict[str, Any] = {
             "iteration": it,
             "cost": cost,
-            "rms_mm": [float(v) for v in 1e3 * np.nanmean(res.rms, axis=0)],
-            "tv": [float(v) for v in np.nanmean(res.tv, axis=0)],
+            **_summary(res),
             "diverged": int(res.diverged.sum()),
             "env_s": env_s,
             "cpu_s": time.process_time() - start_cpu,
             "values": space.table(theta),
             "z": [float(v) for v in space.clip(theta)],
         }
+        if reference is not None:
+            val["tv_ratio"] = val["team_tv"] / reference["team_tv"]
         history.append(val)
         if best is None or cost < best[0]:
             best = (cost, space.clip(theta).copy(), val)
@@ -390,15 +456,75 @@ def tune(
     validate(cfg.iterations)
     bar(None)
     assert best is not None
+    selected = best[2]
+    if reference is not None:
+        selected = {
+            **select_checkpoint(history, cfg.select_tv_ratio),
+            "reference": reference,
+        }
+    z = np.asarray(selected["z"], dtype=np.float64)
     return TuneResult(
-        z=best[1],
-        table=space.table(best[1]),
-        selected=best[2],
+        z=z,
+        table=space.table(z),
+        selected=selected,
         history=history,
         env_s=env_s,
         cpu_s=time.process_time() - start_cpu,
         wall_s=time.perf_counter() - start_wall,
     )
+
+
+def _summary(res: EpisodeBatch) -> dict[str, Any]:
+    """Per-agent and team (mean over agents) RMS (mm) and TV(u) of ``res``."""
+    rms = 1e3 * np.nanmean(res.rms, axis=0)
+    tv = np.nanmean(res.tv, axis=0)
+    return {
+        "rms_mm": [float(v) for v in rms],
+        "tv": [float(v) for v in tv],
+        "team_rms_mm": float(rms.mean()),
+        "team_tv": float(tv.mean()),
+    }
+
+
+def select_checkpoint(
+    history: Sequence[dict[str, Any]], ratio: float
+) -> dict[str, Any]:
+    """The validation record the TV rule selects.
+
+    Parameters
+    ----------
+    history : sequence of dict
+        Validation records, each with ``team_rms_mm``, ``tv_ratio`` and
+        ``diverged``.
+    ratio : float
+        Most validation team TV(u) as a multiple of the reference row's.
+
+    Returns
+    -------
+    dict
+        A copy of the record of the lowest team RMS among the non-diverged ones
+        whose ``tv_ratio`` is at most ``ratio``, with ``rule`` saying so; if none
+        is, the record of the lowest ``tv_ratio``, with ``rule`` saying that.
+    """
+    if not history:
+        raise ValueError("select_checkpoint: history: at least one record")
+    ok = [
+        h
+        for h in history
+        if h["diverged"] == 0
+        and math.isfinite(h["tv_ratio"])
+        and h["tv_ratio"] <= ratio
+    ]
+    if ok:
+        rec = min(ok, key=lambda h: h["team_rms_mm"])
+        rule = f"lowest validation team RMS with TV ratio <= {ratio:g}"
+    else:
+        rec = min(
+            history,
+            key=lambda h: h["tv_ratio"] if math.isfinite(h["tv_ratio"]) else math.inf,
+        )
+        rule = f"no checkpoint with TV ratio <= {ratio:g}: the lowest TV ratio"
+    return {**rec, "rule": rule}
 
 
 def _bar(total: int, enabled: bool) -> Callable[[str | None], None]:
