@@ -284,3 +284,77 @@ def test_default_bench_lists_the_shipped_identified_inverse(
         ControlContext.from_scenario(_scenario(name)),
         **cfg.controller_options[ROW],
     )
+
+
+def _record(it: int, rms: float, ratio: float, cost: float) -> dict:
+    return {
+        "iteration": it,
+        "team_rms_mm": rms,
+        "tv_ratio": ratio,
+        "cost": cost,
+        "diverged": 0,
+        "z": [float(it)],
+    }
+
+
+def test_tv_rule_selects_the_lowest_rms_inside_the_bound_not_the_best_cost() -> None:
+    from train.learn.tune import select_checkpoint
+
+    hist = [
+        _record(0, 50.0, 1.0, 0.0),
+        _record(5, 17.0, 1.6, -3.0),  # best cost and RMS, TV too high
+        _record(10, 19.0, 1.35, -2.5),
+        _record(15, 21.0, 1.2, -2.4),
+    ]
+    sel = select_checkpoint(hist, 1.4)
+    assert sel["iteration"] == 10
+    assert "<= 1.4" in sel["rule"]
+    assert select_checkpoint(hist, 2.0)["iteration"] == 5
+    none = select_checkpoint(hist[1:2] + hist[3:], 1.1)
+    assert none["iteration"] == 15
+    assert none["rule"].startswith("no checkpoint")
+
+
+def test_cost_window_scores_the_last_seconds_of_the_episode() -> None:
+    from train.learn.tune import ScriptedRunner
+
+    run = ScriptedRunner(TuneConfig(**{**SMALL, "cost_window": 1.0}))
+    dt = run.scenario.sim.env_dt
+    assert (run.steps - run.first) * dt == pytest.approx(1.0 + dt)
+    default = ScriptedRunner(TuneConfig(**SMALL))
+    assert default.first != run.first
+
+
+@pytest.mark.parametrize(
+    ("field", "kw"),
+    [
+        ("cost_window", {"cost_window": 5.0}),
+        ("cost_window", {"cost_window": -1.0}),
+        ("select_tv_ratio", {"select_tv_ratio": -1.0}),
+        ("select_reference", {"select_reference": "base"}),
+        ("select_reference", {"select_reference": "oracle", "target": "pid-ff"}),
+    ],
+)
+def test_window_and_selection_options_are_refused_by_name(field: str, kw: dict) -> None:
+    with pytest.raises(ValueError, match=f"TuneConfig.{field}"):
+        TuneConfig(**{**SMALL, **kw})
+
+
+def test_oracle_reference_is_the_true_inverse_and_the_rule_bounds_the_tv() -> None:
+    from train.learn.tune import ScriptedRunner
+
+    cfg = TuneConfig(**{**SMALL, "select_tv_ratio": 1.2, "select_reference": "oracle"})
+    run = ScriptedRunner(cfg)
+    assert run.reference_options() == _true_inverse(run.scenario)
+    out = tune(cfg)
+    ref = out.selected["reference"]
+    tv = np.nanmean(run.run_reference(cfg.val_seeds).tv, axis=0).mean()
+    assert ref["team_tv"] == pytest.approx(tv)
+    ok = [h for h in out.history if h["tv_ratio"] <= 1.2]
+    assert ok  # the bound binds on this run: the lowest RMS and cost are outside
+    assert out.selected["tv_ratio"] <= 1.2
+    assert out.selected["team_rms_mm"] == min(h["team_rms_mm"] for h in ok)
+    assert out.selected["team_rms_mm"] > min(h["team_rms_mm"] for h in out.history)
+    assert out.selected["cost"] > min(h["cost"] for h in out.history)
+    np.testing.assert_array_equal(out.z, out.selected["z"])
+    assert out.env_s == pytest.approx(cfg.spent_env_s(cfg.iterations))
