@@ -165,15 +165,21 @@ _TUNE = (
     " --seed 0 --set budget_env_s=195100"
     ' --set \'tv_weight_by_kind=[["ugv",0.05],["wmr",0.3],["quad",2.0]]\''
 )
-#: The per-agent inverse search of ``masenv tune inverse`` (both backlash rows).
+#: The per-agent inverse search of ``masenv tune inverse`` (both backlash rows):
+#: 40 s episodes scored over seconds 20-40 as the bench scores them, and the
+#: checkpoint of the lowest validation RMS within 1.4x the reference row's TV(u).
 _INVERSE = (
-    " --set budget_env_s=195100 --set noise=0.3 --set step=0.3 --set decay=0.99"
+    " --set budget_env_s=195100 --set noise=0.3 --set step=0.3 --set decay=0.98"
     " --set per_agent=true --set tv_weight=1.0"
+    " --set 'tv_weight_by_kind=[[\"wmr\",2.0]]'"
+    " --set horizon=40 --set cost_window=20 --set select_tv_ratio=1.4"
 )
 _TUNE_SMOKE = (
     "--set budget_env_s=300 --set directions=2 --set top=2"
     " --set seeds_per_direction=1 --no-progress"
 )
+#: The inverse rows' 40 s episodes do not fit the smoke budget: 4 s ones do.
+_INVERSE_SMOKE = _TUNE_SMOKE + " --set horizon=4 --set cost_window=2"
 
 #: Every shipped model, in the order ``masenv models remake`` makes them.
 SHIPPED: tuple[ShippedModel, ...] = (
@@ -223,17 +229,21 @@ SHIPPED: tuple[ShippedModel, ...] = (
     ),
     ShippedModel(
         "backlash-unknown/atcbaic-ars-inverse",
-        "tune inverse --no-progress --set scenario=backlash-unknown" + _INVERSE,
+        "tune inverse --no-progress --set scenario=backlash-unknown"
+        + _INVERSE
+        + " --set select_reference=oracle",
         "tuned",
         bundle=".",
-        smoke_line=_TUNE_SMOKE,
+        smoke_line=_INVERSE_SMOKE,
     ),
     ShippedModel(
         "backlash-asym/atcbaic-ars-inverse",
-        "tune inverse --no-progress --set scenario=backlash-asym" + _INVERSE,
+        "tune inverse --no-progress --set scenario=backlash-asym"
+        + _INVERSE
+        + " --set select_reference=designer",
         "tuned",
         bundle=".",
-        smoke_line=_TUNE_SMOKE,
+        smoke_line=_INVERSE_SMOKE,
     ),
     ShippedModel(
         "backlash-mismatch/ppo",
