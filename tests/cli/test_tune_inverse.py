@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+from typing import Any
 
 import numpy as np
 import pytest
@@ -29,7 +30,7 @@ from train.learn.tune_space import options_from_table
 
 ROW = "atcbaic-ars-inverse"
 #: The inverse of backlash-unknown on 4 s episodes, 2 directions of 1 seed.
-SMALL = {
+SMALL: dict[str, Any] = {
     "target": "inverse",
     "scenario": "backlash-unknown",
     "horizon": 4.0,
