@@ -96,6 +96,19 @@ BLOCKS: tuple[ReportBlock, ...] = (
     # the backlash study (docs/backlash.md): every shipped row of the scenario
     # docs/performance.md: every default speed case side by side in one process
     ReportBlock("speed", ("speed",)),
+    # docs/performance.md: the batched PPO trainer, env in the loop vs zero-cost env
+    ReportBlock(
+        "speed-ppo",
+        (
+            "speed",
+            "--cases",
+            "ppo_batched,ppo_zero_cost_batched",
+            "--repeats",
+            "3",
+            "--memory-steps",
+            "0",
+        ),
+    ),
     ReportBlock(
         "bench-backlash-unknown",
         ("bench", "--scenario", "backlash-unknown", "--decompose"),
