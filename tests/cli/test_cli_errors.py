@@ -52,11 +52,12 @@ def _fails(
     return lines[0]
 
 
-def _truncated_bundle(root: Path) -> Path:
-    bundle = root / "truncated"
-    shutil.copytree(MODELS / "default" / "ppo", bundle)
-    data = (bundle / "model.zip").read_bytes()
-    (bundle / "model.zip").write_bytes(data[: len(data) // 2])
+def _truncated_bundle(root: Path, model: str, weights: str) -> Path:
+    """A copy of shipped bundle ``model`` whose weights file is cut in half."""
+    bundle = root / f"truncated-{model.replace('/', '-')}"
+    shutil.copytree(MODELS / model, bundle)
+    data = (bundle / weights).read_bytes()
+    (bundle / weights).write_bytes(data[: len(data) // 2])
     return bundle
 
 
@@ -123,7 +124,12 @@ def test_bench_policy_bundles_load_before_any_simulation(
     tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
     pytest.importorskip("stable_baselines3")
-    for bundle in (_truncated_bundle(tmp_path), _bundle_without_kind(tmp_path)):
+    bundles = (
+        _truncated_bundle(tmp_path, "default/ppo-residual", "model.zip"),  # SB3
+        _truncated_bundle(tmp_path, "default/ppo", "actor.npz"),  # batched torch
+        _bundle_without_kind(tmp_path),
+    )
+    for bundle in bundles:
         argv = [*BENCH, "--out", str(tmp_path / "res"), "--policy", str(bundle)]
         line = _fails(argv, "--policy", tmp_path, capsys)
         assert str(bundle) in line
