@@ -20,6 +20,7 @@ from agents.torch_policy import ACTIVATIONS
 from masenv import scenarios
 from masenv.clients.learner_view import LearnerOptions
 from masenv.simulator.config import AGENT_KINDS
+from train.learn.ars import DEFAULT_FEATURES as ARS_FEATURES
 from train.learn.config import LEARNER_PRESET, TEST_SEEDS
 
 __all__ = [
@@ -43,16 +44,7 @@ __all__ = [
 #: Learner-view features of the recipe: the linear ``ars`` row's (consensus
 #: error, its rate and clipped integral, own rate and acceleration, the received
 #: consensus velocity and its rate, the previous command).
-RECIPE_FEATURES: tuple[str, ...] = (
-    "xi",
-    "xi_rate",
-    "xi_int",
-    "y_rate",
-    "y_acc",
-    "v_star",
-    "a_star",
-    "u_d_prev",
-)
+RECIPE_FEATURES: tuple[str, ...] = ARS_FEATURES
 #: Policy-input blocks by default: relative signals only (the recipe's features,
 #: pinning weight, leader velocity, agent kind). Absolute outputs (``y``,
 #: ``y_ref``, the neighbours' ``y``) drift with the leader over an episode, so a
