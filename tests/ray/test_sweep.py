@@ -180,20 +180,25 @@ def _wait_for(names: set[str], final: str, timeout: float = 60.0) -> dict[str, A
         time.sleep(0.1)
 
 
-def test_killed_worker_task_is_retried_and_counted_once(
-    cluster: Any, tmp_path: Path
-) -> None:
-    # 6 tasks of 12 seeds x 40 s (about 2 s of CPU each): long enough to be
-    # caught running
+#: Sweeps the kill test may run: Ray's task events reach the GCS late (see
+#: :func:`_task_attempts`), so a task seen running may have just finished and its
+#: worker be killed idle; then nothing is retried and the test runs a new sweep.
+KILL_ATTEMPTS = 3
+
+
+def _sweep_with_a_kill(out: Path, seeds: tuple[int, ...]) -> tuple[Any, ...]:
+    """One sweep of 6 tasks (2 controllers x 12 seeds x 40 s, about 2 s of CPU
+    each: long enough to be caught running) during which the worker running the
+    task that started last is killed; returns (plan, store, outcome, killed pid)."""
     plan = _grid(
-        tmp_path / "out",
+        out,
         scenarios=("default",),
         axes=(),
-        seeds=tuple(range(36)),
+        seeds=seeds,
         chunk_size=12,
         horizon=40.0,
     )
-    store = ResultStore(tmp_path / "out" / "store")
+    store = ResultStore(out / "store")
     killed: list[int] = []
     running, finished = _status("RUNNING"), {_status("FINISHED"), _status("FAILED")}
 
@@ -222,16 +227,34 @@ def test_killed_worker_task_is_retried_and_counted_once(
         outcome = run_sweep(plan, engine)
     thread.join(timeout=scaled(30))
     assert killed, "no running sweep task was found to kill"
-    pid = killed[0]
-    names = {TASK_PREFIX + t.task_id for t in plan.tasks}
-    table = _wait_for(names, "FINISHED")
-    # the attempt that ran in the killed process did not finish ...
-    victims = [
-        name
-        for name, attempts in table.items()
-        for attempt, (states, p) in attempts.items()
-        if p == pid and _status("FINISHED") not in states
-    ]
+    return plan, store, outcome, killed[0]
+
+
+def test_killed_worker_task_is_retried_and_counted_once(
+    cluster: Any, tmp_path: Path
+) -> None:
+    victims: list[str] = []
+    for attempt in range(KILL_ATTEMPTS):
+        seeds = tuple(range(36 * attempt, 36 * (attempt + 1)))  # new task ids
+        plan, store, outcome, pid = _sweep_with_a_kill(
+            tmp_path / f"out{attempt}", seeds
+        )
+        # every task was received, stored and merged exactly once, kill or not
+        ids = [t.task_id for t in plan.tasks]
+        assert sorted(outcome.ran) == sorted(ids)
+        assert len(set(outcome.ran)) == len(ids)
+        assert store.entries() == sorted(ids)
+        names = {TASK_PREFIX + t.task_id for t in plan.tasks}
+        table = _wait_for(names, "FINISHED")
+        # the attempt that ran in the killed process did not finish ...
+        victims = [
+            name
+            for name in names
+            for attempt_no, (states, p) in table[name].items()
+            if p == pid and _status("FINISHED") not in states
+        ]
+        if victims:
+            break
     assert len(victims) == 1, table
     name = victims[0]
     task_id = name.removeprefix(TASK_PREFIX)
@@ -243,11 +266,6 @@ def test_killed_worker_task_is_retried_and_counted_once(
     entry = store.load(task_id)
     assert entry is not None
     assert entry[1].pid != pid
-    # ... and every task was received, stored and merged exactly once
-    ids = [t.task_id for t in plan.tasks]
-    assert sorted(outcome.ran) == sorted(ids)
-    assert len(set(outcome.ran)) == len(ids)
-    assert store.entries() == sorted(ids)
     # the retried task's numbers are the serial ones
     task = next(t for t in plan.tasks if t.task_id == task_id)
     ref = execute.run_task(task)
