@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import json
 import pickle
-import warnings
 from pathlib import Path
 from typing import Any
 
@@ -39,14 +38,7 @@ FRAMES = 400  # frames per iteration: 20 envs x 20 steps
 ITERS = 2
 
 
-@pytest.fixture(autouse=True)
-def _quiet_one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("torch_one_thread_quiet")
 
 
 def _task(**config: Any) -> bt.ConsensusTaskClass:

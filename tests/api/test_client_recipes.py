@@ -10,7 +10,6 @@ by a stated factor over the untrained policy's.
 
 from __future__ import annotations
 
-import warnings
 from typing import Any
 
 import numpy as np
@@ -29,15 +28,7 @@ SB3_FACTOR = 0.85
 MAPPO_FACTOR = 0.5
 
 
-@pytest.fixture(autouse=True)
-def _quiet_one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        warnings.simplefilter("ignore", FutureWarning)
-        yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("torch_one_thread_quiet")
 
 
 # ------------------------------------------------------------------ SB3 PPO

@@ -10,7 +10,6 @@ absent.
 
 from __future__ import annotations
 
-import warnings
 from typing import Any
 
 import numpy as np
@@ -30,14 +29,7 @@ SHORT = 0.4  # s: a 20-step horizon at the default 20 ms env period
 HORIZON_STEPS = 20
 
 
-@pytest.fixture(autouse=True)
-def _quiet_one_thread():
-    threads = torch.get_num_threads()
-    torch.set_num_threads(1)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", DeprecationWarning)
-        yield
-    torch.set_num_threads(threads)
+pytestmark = pytest.mark.usefixtures("torch_one_thread_quiet")
 
 
 # ----------------------------------------------------------- PettingZooWrapper
